@@ -1,0 +1,110 @@
+"""First-order command filter (dynamic surface control) giving a signal and its derivative.
+
+Continuous model: ``x_f' = (x_c - x_f) / T``. The filter output ``x_f`` replaces the
+virtual control in the next backstepping stage, and ``x_f'`` (known exactly from the
+filter state) replaces the derivative the paper needs but does not say how to get
+(u*', psi*', r*'; they depend on unmeasured accelerations).
+
+Discretisation. The filter keeps the lag ``eps = x_c - x_f`` and integrates the model
+*exactly* for an input that is linear between two samples (first-order hold):
+``s = (x_c[k] - x_c[k-1]) / dt``, ``eps <- s T + (eps - s T) exp(-dt/T)``,
+``x_f = x_c - eps``, ``x_f' = eps / T``. A zero-order-hold update evaluated as
+``(x_c - x_f)/T`` after the step is biased by about ``dt/(2T) |x_c'|`` (measured: a 2.5x
+larger error at dt = T/2); this form is not. A step in the input is seen as a ramp over
+one sample, so ``|x_f'| <= |jump| / T`` still.
+
+Derivative error (stated bound, tested in tests/test_command_filter.py). The error
+``d = x_f' - x_c'`` obeys ``d' = -d/T - x_c''`` in continuous time, so
+
+    |x_f'(t) - x_c'(t)| <= |x_c'(t0)| exp(-(t - t0)/T) + T sup|x_c''|        (continuous)
+    |x_f'(t_k) - x_c'(t_k)| <= |x_c'(t0)| exp(-(t_k - t0)/T) + (T + dt/2) sup|x_c''|  (sampled)
+
+The first term is the start-up transient (the filter starts at its first input with
+derivative 0); the lag term is tight: for ``x_c = A sin(w t)`` the steady error amplitude
+is ``A w^2 T / sqrt(1 + w^2 T^2)``.
+
+Angle mode (``angle=True``, for psi*): increments and the output are wrapped to
+(-pi, pi], so a heading command crossing +-pi gives a small, correctly signed derivative.
+
+``dt == 0`` after the first call (a repeated time stamp): the filter state cannot move
+in zero time, so ``x_f`` is kept and only the lag (and reported derivative) changes.
+``dt < 0`` is treated as 0.
+"""
+from __future__ import annotations
+
+import math
+
+__all__ = ["CommandFilter", "wrap_angle"]
+
+_PI = math.pi
+_TWO_PI = 2.0 * math.pi
+
+
+def wrap_angle(a: float) -> float:
+    """Wrap an angle to (-pi, pi]."""
+    if -_PI < a <= _PI:
+        return a
+    a = math.fmod(a + _PI, _TWO_PI)
+    if a <= 0.0:
+        a += _TWO_PI
+    return a - _PI
+
+
+class CommandFilter:
+    """``update(x_c, dt) -> (x_f, x_f_dot)``; initialises to the first input with derivative 0."""
+
+    __slots__ = ("time_constant", "angle", "x", "xdot", "_eps", "_xc", "_dt", "_E", "_started")
+
+    def __init__(self, time_constant: float, angle: bool = False):
+        T = float(time_constant)
+        if not (math.isfinite(T) and T > 0.0):
+            raise ValueError(f"CommandFilter: time constant must be a finite number > 0 s, got {time_constant!r}")
+        self.time_constant = T
+        self.angle = bool(angle)
+        self.x = 0.0
+        self.xdot = 0.0
+        self._eps = 0.0
+        self._xc = 0.0
+        self._dt = -1.0
+        self._E = 1.0
+        self._started = False
+
+    def update(self, x_c: float, dt: float) -> tuple[float, float]:
+        if not self._started:
+            if self.angle:
+                x_c = wrap_angle(x_c)
+            self._started = True
+            self._xc = x_c
+            self._eps = 0.0
+            self.x = x_c
+            self.xdot = 0.0
+            return x_c, 0.0
+        T = self.time_constant
+        if self.angle:
+            x_c = wrap_angle(x_c)
+            inc = wrap_angle(x_c - self._xc)
+        else:
+            inc = x_c - self._xc
+        self._xc = x_c
+        if dt > 0.0:
+            if dt != self._dt:
+                self._dt = dt
+                self._E = math.exp(-dt / T)
+            sT = inc * T / dt
+            eps = sT + (self._eps - sT) * self._E
+        else:
+            eps = self._eps + inc
+        self._eps = eps
+        if self.angle:
+            x = wrap_angle(x_c - eps)
+        else:
+            x = x_c - eps
+        xdot = eps / T
+        self.x = x
+        self.xdot = xdot
+        return x, xdot
+
+    @property
+    def lag(self) -> float:
+        """x_c - x_f at the last update (wrapped in angle mode)."""
+        return self._eps

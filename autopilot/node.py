@@ -1,0 +1,110 @@
+"""The autopilot as a MAVLink endpoint: telemetry in, set-points out only at trigger events.
+
+Transport-agnostic: `handle(datagram)` returns the frames to send back. The controller
+runs on the telemetry's clock (`time_usec`), so the same node gives the same answers
+behind the in-process channel and behind UDP (autopilot.process).
+"""
+from __future__ import annotations
+
+import math
+
+from autopilot.reference import make_reference
+from autopilot.variants import Autopilot, make_autopilot
+from bridge.record import Recorder
+from bridge.scenario import Scenario
+from bridge.wire import (AUTOPILOT_COMPONENT, MSG_HEARTBEAT, MSG_ODOMETRY, VESSEL_SYSTEM_ID, Codec,
+                         phi_scale, read_telemetry)
+
+SIGNALS = ("x_r", "y_r", "psi_star", "u_star", "r_star", "x_e", "y_e", "psi_e", "u_e", "r_e")
+COLUMNS = ("t", "omega_u", "omega_r", "held_u", "held_r", "fired_u", "fired_r") + SIGNALS
+
+
+def build_autopilot(scenario: Scenario, variant: str) -> Autopilot:
+    ref = dict(scenario.reference)
+    reference = make_reference(ref.pop("kind"), **ref)
+    return make_autopilot(variant, reference, gains=scenario.gains, rbf=scenario.rbf,
+                          trigger=scenario.trigger, los_pid=scenario.los_pid,
+                          bounds_u=scenario.bounds_u, bounds_r=scenario.bounds_r)
+
+
+class AutopilotNode:
+    """Runs one controller variant on the telemetry it is sent."""
+
+    def __init__(self, scenario: Scenario, variant: str, lockstep: bool,
+                 system_id: int = VESSEL_SYSTEM_ID):
+        self.scenario = scenario
+        self.variant = variant
+        self.lockstep = lockstep
+        self.system_id = system_id
+        self.scale_u = phi_scale(scenario.bounds_u)
+        self.scale_r = phi_scale(scenario.bounds_r)
+        self.codec = Codec(system_id, AUTOPILOT_COMPONENT)
+        self.autopilot = build_autopilot(scenario, variant)
+        self.log = Recorder(COLUMNS)
+        self.last_usec = -1
+        self.setpoints_sent = 0
+        self.last_setpoint_usec = -1
+        self.last_replies: list[bytes] = []  # resent if the same telemetry sample arrives again
+        self.acks_sent = 0
+        self.telemetry_received = 0
+        self.restarts = 0  # plant restarts seen (telemetry clock went backwards)
+        self.refused = {"wrong system id": 0, "non-finite telemetry": 0, "repeated telemetry": 0,
+                        "unexpected message": 0}
+
+    def handle(self, datagram: bytes) -> list[bytes]:
+        out: list[bytes] = []
+        for m in self.codec.decode(datagram):
+            if m.get_srcSystem() != self.system_id:
+                self.refused["wrong system id"] += 1
+                continue
+            mid = m.get_msgId()
+            if mid == MSG_ODOMETRY:
+                out.extend(self._on_telemetry(m))
+            elif mid != MSG_HEARTBEAT:
+                self.refused["unexpected message"] += 1
+        return out
+
+    def _on_telemetry(self, m) -> list[bytes]:
+        tel = read_telemetry(m)
+        if tel is None:
+            self.refused["non-finite telemetry"] += 1
+            return []
+        if tel.time_usec == self.last_usec:  # a resend (our answer was lost): answer the same again
+            self.refused["repeated telemetry"] += 1
+            return self.last_replies
+        if tel.time_usec < self.last_usec:  # the plant restarted: start the controller afresh
+            self.restarts += 1
+            self.autopilot = build_autopilot(self.scenario, self.variant)
+        self.last_usec = tel.time_usec
+        self.telemetry_received += 1
+        ap = self.autopilot
+        t = tel.time_usec * 1e-6
+        command = ap.step(t, tel.state)
+        s = ap.controller.signals
+        self.log.add((t, *ap.omega, *ap.held, ap.fired_u, ap.fired_r,
+                      *(s.get(k, math.nan) for k in SIGNALS)))
+        out = []
+        if command is not None:
+            out.append(self.codec.setpoint(tel.time_usec, command[0], command[1],
+                                           self.scale_u, self.scale_r, self.lockstep))
+            self.setpoints_sent += 1
+            self.last_setpoint_usec = tel.time_usec
+        if self.lockstep:
+            out.append(self.codec.step_ack(tel.time_usec, self.last_setpoint_usec))
+            self.acks_sent += 1
+        self.last_replies = out
+        return out
+
+    def failsafe_setpoint(self) -> bytes:
+        """A zero command, newer than anything sent (telemetry lost: stop the boat)."""
+        self.last_usec += 1
+        self.setpoints_sent += 1
+        self.last_setpoint_usec = self.last_usec
+        return self.codec.setpoint(self.last_usec, 0.0, 0.0, self.scale_u, self.scale_r, self.lockstep)
+
+    def counts(self) -> dict:
+        ap = self.autopilot
+        return {"telemetry_received": self.telemetry_received, "setpoints_sent": self.setpoints_sent,
+                "acks_sent": self.acks_sent, "events_u": ap.events_u, "events_r": ap.events_r,
+                "restarts": self.restarts, "refused": dict(self.refused),
+                "rejected": dict(self.codec.rejected)}

@@ -1,0 +1,231 @@
+"""Parameters of the autopilot: frozen dataclasses whose fields carry metadata.
+
+Every field has ``metadata = {"unit", "min", "max", "doc"}`` (plus ``"min_exclusive"``
+where the lower bound itself is not allowed), so scenario validation, documentation and
+a MAVLink parameter table can be generated from these classes. Field names are at most
+12 characters of ``[a-z0-9_]``: upper-cased they are valid MAVLink parameter ids and leave
+room for a 4-character group prefix (e.g. ``BS_``, ``NN_``, ``ET_``, ``LOS_``); names are
+unique across the four classes, so no prefix is needed to disambiguate.
+
+Every value is a scalar (float or int), never a tuple, so each maps to one MAVLink
+parameter. Values are range-checked in ``__post_init__`` (``ValueError``).
+
+Defaults: the paper's gains k11..k42 (section "Simulation"); every other constant is not
+given by the paper and is chosen here, with the reason in the field's ``doc`` and in
+``docs/paper-mapping.md`` (notes section 6: ``delta`` about 0.5 m, ``gamma = lambda = 1``).
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any, Iterator
+
+__all__ = [
+    "BacksteppingGains", "RbfParams", "TriggerParams", "LosPidParams",
+    "param_items", "PARAM_CLASSES",
+]
+
+
+def _p(default, unit: str, lo: float, hi: float, doc: str, *, lo_open: bool = False):
+    meta: dict[str, Any] = {"unit": unit, "min": float(lo), "max": float(hi), "doc": doc}
+    if lo_open:
+        meta["min_exclusive"] = True
+    return field(default=default, metadata=meta)
+
+
+def _validate(obj) -> None:
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        meta = f.metadata
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValueError(f"{type(obj).__name__}.{f.name}: expected a number, got {value!r}")
+        if isinstance(f.default, int) and not isinstance(f.default, bool) and not isinstance(value, int):
+            raise ValueError(f"{type(obj).__name__}.{f.name}: expected an integer, got {value!r}")
+        if not math.isfinite(value):
+            raise ValueError(f"{type(obj).__name__}.{f.name}: expected a finite value, got {value!r}")
+        lo, hi = meta["min"], meta["max"]
+        if (value <= lo if meta.get("min_exclusive") else value < lo) or value > hi:
+            op = ">" if meta.get("min_exclusive") else ">="
+            raise ValueError(f"{type(obj).__name__}.{f.name} = {value!r} is out of range "
+                             f"(expected {op} {lo:g} and <= {hi:g} {meta['unit']})")
+
+
+@dataclass(frozen=True)
+class BacksteppingGains:
+    """Gains and constants of the adaptive neural backstepping law, eq. (12)-(19)."""
+
+    # --- paper's gains (section "Simulation") -------------------------------------------
+    k11: float = _p(0.1, "1/s", 0.0, 100.0, "eq. (12): linear position-error gain (paper: 0.1)")
+    k12: float = _p(0.1, "m/s", 0.0, 100.0, "eq. (12): smoothed-sign position-error gain (paper: 0.1)")
+    k21: float = _p(0.2, "1/s", 0.0, 100.0, "eq. (17): linear surge-error gain (paper: 0.2)")
+    k22: float = _p(0.1, "m/s^2", 0.0, 100.0, "eq. (17): smoothed-sign surge-error gain (paper: 0.1)")
+    k31: float = _p(0.2, "1/s", 0.0, 100.0, "eq. (12)-(13): linear heading-error gain (paper: 0.2)")
+    k32: float = _p(0.05, "rad/s", 0.0, 100.0, "eq. (12)-(13): smoothed-sign heading-error gain (paper: 0.05)")
+    k41: float = _p(0.4, "1/s", 0.0, 100.0, "eq. (17): linear yaw-rate-error gain (paper: 0.4)")
+    k42: float = _p(0.05, "rad/s^2", 0.0, 100.0, "eq. (17): smoothed-sign yaw-rate-error gain (paper: 0.05)")
+    # --- smoothing constants the paper does not give --------------------------------------
+    delta: float = _p(0.5, "m", 0.0, 100.0,
+                      "eq. (12): smoothing of z_e/sqrt(|z_e|^2+delta^2); 0.5 m, since 0.1 m let psi* swing "
+                      "near convergence and spin the boat (notes 6)", lo_open=True)
+    delta_psi: float = _p(0.5, "rad", 0.0, 10.0,
+                          "eq. (12)-(13): smoothing of psi_e/sqrt(psi_e^2+delta^2); the paper reuses delta, "
+                          "kept separate because the units differ; same number as delta", lo_open=True)
+    zeta: float = _p(0.1, "m/s | rad/s", 0.0, 100.0,
+                     "eq. (17): smoothing of u_e/sqrt(u_e^2+zeta^2) and r_e/sqrt(r_e^2+zeta^2); about the "
+                     "size of the velocity errors expected in a turn", lo_open=True)
+    w_u: float = _p(0.1, "m/s", 0.0, 100.0,
+                    "eq. (17), (19): width of tanh(u_e/w_u) in the robust term (paper's varpi_u); Lemma 2 "
+                    "residual 0.2785 w_u", lo_open=True)
+    w_r: float = _p(0.1, "rad/s", 0.0, 100.0,
+                    "eq. (17), (19): width of tanh(r_e/w_r) (paper's varpi_r)", lo_open=True)
+    # --- adaptive laws eq. (18)-(19) ------------------------------------------------------
+    gamma_wu: float = _p(1.0, "1", 0.0, 1000.0, "eq. (18): adaptation rate of W_u (gamma = 1: notes 6, "
+                         "gamma 2 with lambda 0.01 wound up)")
+    lambda_wu: float = _p(1.0, "1", 0.0, 1000.0, "eq. (18): leakage of W_u; > 0 also bounds every weight by "
+                          "max(|W(0)|, 1/lambda)", lo_open=True)
+    gamma_wr: float = _p(1.0, "1", 0.0, 1000.0, "eq. (18): adaptation rate of W_r")
+    lambda_wr: float = _p(1.0, "1", 0.0, 1000.0, "eq. (18): leakage of W_r (> 0)", lo_open=True)
+    gamma_du: float = _p(1.0, "1", 0.0, 1000.0, "eq. (19): adaptation rate of dhat_u")
+    lambda_du: float = _p(1.0, "1", 0.0, 1000.0, "eq. (19): leakage of dhat_u (> 0)", lo_open=True)
+    gamma_dr: float = _p(1.0, "1", 0.0, 1000.0, "eq. (19): adaptation rate of dhat_r")
+    lambda_dr: float = _p(1.0, "1", 0.0, 1000.0, "eq. (19): leakage of dhat_r (> 0)", lo_open=True)
+    # --- command filters (derivatives u*', psi*', r*') ------------------------------------
+    tf_u: float = _p(0.1, "s", 0.0, 10.0, "time constant of the command filter giving u* and u*'",
+                     lo_open=True)
+    tf_psi: float = _p(0.1, "s", 0.0, 10.0, "time constant of the (angle) command filter giving psi* and "
+                       "psi*'", lo_open=True)
+    tf_r: float = _p(0.1, "s", 0.0, 10.0, "time constant of the command filter giving r* and r*'",
+                     lo_open=True)
+    # --- nominal model and numerical guards -----------------------------------------------
+    m_u: float = _p(25.8, "kg", 0.0, 1e5, "eq. (17): surge mass the controller uses (CyberShip II "
+                    "m - X_udot = 25.8)", lo_open=True)
+    m_r: float = _p(2.76, "kg m^2", 0.0, 1e5, "eq. (17): yaw inertia the controller uses (CyberShip II "
+                    "I_z - N_rdot = 2.76)", lo_open=True)
+    alpha_eps: float = _p(1e-3, "m/s", 0.0, 10.0, "below this |alpha| the heading psi* = atan2(alpha) is "
+                          "undefined and the previous psi* is held", lo_open=True)
+    dt_max: float = _p(0.5, "s", 0.0, 60.0, "longest step the filters and adaptive laws integrate over; a "
+                       "longer telemetry gap is integrated as dt_max", lo_open=True)
+    phi_clip: float = _p(5.0, "1", 1.0, 1000.0, "commands are clipped to +-phi_clip*max(|tau-|,|tau+|); at "
+                         "5 the erf saturation is flat to 1e-9, so the clip never changes the applied force")
+    dhat_max: float = _p(1e3, "m/s^2 | rad/s^2", 0.0, 1e9, "upper clamp of the adaptive bounds dhat_u, "
+                         "dhat_r (numerical guard only)", lo_open=True)
+
+    def __post_init__(self):
+        _validate(self)
+
+
+@dataclass(frozen=True)
+class RbfParams:
+    """Gaussian RBF network, eq. (3), (16): a grid over (u, v, r) plus, for the
+    saturation-aware law, a 1-D grid over the held command normalised by its bound."""
+
+    n_u: int = _p(3, "1", 1, 15, "nodes along surge speed u")
+    n_v: int = _p(3, "1", 1, 15, "nodes along sway speed v")
+    n_r: int = _p(3, "1", 1, 15, "nodes along yaw rate r")
+    u_min: float = _p(-0.5, "m/s", -20.0, 20.0, "first node along u")
+    u_max: float = _p(1.0, "m/s", -20.0, 20.0, "last node along u (CyberShip II: about 0.4 m/s at 1 N)")
+    v_min: float = _p(-0.3, "m/s", -20.0, 20.0, "first node along v")
+    v_max: float = _p(0.3, "m/s", -20.0, 20.0, "last node along v")
+    r_min: float = _p(-0.6, "rad/s", -20.0, 20.0, "first node along r")
+    r_max: float = _p(0.6, "rad/s", -20.0, 20.0, "last node along r")
+    spread: float = _p(1.0, "node spacing", 0.0, 100.0, "Gaussian width eps of eq. (3) per dimension, as a "
+                       "multiple of that dimension's node spacing (neighbours overlap at exp(-1))", lo_open=True)
+    n_phi: int = _p(5, "1", 1, 31, "paper variant only: nodes of the 1-D network over the held command "
+                    "normalised by its asymmetric bound, p = phi/|tau_M(phi)|")
+    phi_max: float = _p(2.0, "1", 0.0, 100.0, "nodes over p span [-phi_max, phi_max] (p = +-1 at the "
+                        "bounds tau+ and tau-)", lo_open=True)
+    phi_spread: float = _p(1.0, "node spacing", 0.0, 100.0, "width of the p nodes as a multiple of their "
+                           "spacing", lo_open=True)
+
+    def __post_init__(self):
+        _validate(self)
+        for lo, hi, n in (("u_min", "u_max", "n_u"), ("v_min", "v_max", "n_v"), ("r_min", "r_max", "n_r")):
+            if getattr(self, hi) < getattr(self, lo) or (getattr(self, n) > 1 and getattr(self, hi) == getattr(self, lo)):
+                raise ValueError(f"RbfParams: {lo} must be below {hi}")
+
+    def ranges(self) -> tuple[tuple[float, float], ...]:
+        return ((self.u_min, self.u_max), (self.v_min, self.v_max), (self.r_min, self.r_max))
+
+    def nodes_per_dim(self) -> tuple[int, int, int]:
+        return (self.n_u, self.n_v, self.n_r)
+
+    def spreads(self) -> tuple[float, float, float]:
+        """Absolute Gaussian widths per dimension (spread x node spacing)."""
+        return tuple(self.spread * _spacing(lo, hi, n) for (lo, hi), n in zip(self.ranges(), self.nodes_per_dim()))
+
+    def phi_spread_abs(self) -> float:
+        return self.phi_spread * _spacing(-self.phi_max, self.phi_max, self.n_phi)
+
+
+def _spacing(lo: float, hi: float, n: int) -> float:
+    if n > 1:
+        return (hi - lo) / (n - 1)
+    return (hi - lo) if hi > lo else 1.0
+
+
+@dataclass(frozen=True)
+class TriggerParams:
+    """Event triggers, eq. (20)-(22) with the sign corrected (Girard 2015), an absolute
+    threshold and a dwell time. Each channel fires when
+    ``eta + h4 (h2 |omega| + abs - h3 |e|) < 0`` with ``eta' = -h1 eta + h2 |omega| + abs - h3 |e|``."""
+
+    h1_u: float = _p(1.0, "1/s", 0.0, 1000.0, "surge: decay rate of eta_u (paper h11)")
+    h2_u: float = _p(0.05, "1", 0.0, 100.0, "surge: relative threshold weight of |omega_u| (paper h12)")
+    h3_u: float = _p(1.0, "1", 0.0, 100.0, "surge: weight of the transmission error |e_u| (paper h13)",
+                     lo_open=True)
+    h4_u: float = _p(1.0, "s", 0.0, 1000.0, "surge: weight of the static part in the firing test (paper "
+                     "h14); eta stays >= 0 between events if dt <= ln(1+h1*h4)/h1", lo_open=True)
+    h1_r: float = _p(1.0, "1/s", 0.0, 1000.0, "yaw: decay rate of eta_r (paper h21)")
+    h2_r: float = _p(0.05, "1", 0.0, 100.0, "yaw: relative threshold weight of |omega_r| (paper h22)")
+    h3_r: float = _p(1.0, "1", 0.0, 100.0, "yaw: weight of |e_r| (paper h23)", lo_open=True)
+    h4_r: float = _p(1.0, "s", 0.0, 1000.0, "yaw: weight of the static part (paper h24)", lo_open=True)
+    eta0_u: float = _p(0.0, "N s", 0.0, 1e6, "surge: eta_u(0) >= 0")
+    eta0_r: float = _p(0.0, "N m s", 0.0, 1e6, "yaw: eta_r(0) >= 0")
+    abs_u: float = _p(0.05, "N", 0.0, 1e5, "surge: absolute threshold added to h2|omega| (bounds inter-event "
+                      "times away from zero when omega -> 0); about 3 % of a 1.5 N cruise force")
+    abs_r: float = _p(0.01, "N m", 0.0, 1e5, "yaw: absolute threshold added to h2|omega|")
+    dwell: float = _p(0.05, "s", 0.0, 60.0, "minimum time between two events of one channel (guaranteed "
+                      "minimum inter-event time)")
+    static_rel: float = _p(0.05, "1", 0.0, 100.0, "static-trigger variant: fire when |e| > static_rel*|omega| "
+                           "+ abs (same abs_u/abs_r and dwell)")
+
+    def __post_init__(self):
+        _validate(self)
+
+
+@dataclass(frozen=True)
+class LosPidParams:
+    """Baseline autopilot: line-of-sight guidance to a look-ahead point on the reference
+    trajectory, PID on surge speed and heading (what an off-the-shelf autopilot flies)."""
+
+    lookahead: float = _p(2.5, "m", 0.0, 1000.0, "LOS look-ahead distance Delta, about 2 boat lengths "
+                          "(CyberShip II L = 1.255 m)", lo_open=True)
+    k_along: float = _p(0.2, "1/s", 0.0, 100.0, "speed command u_d = |p_r'| - k_along * along-track error "
+                        "(trajectory tracking, not only path following)")
+    u_d_max: float = _p(1.0, "m/s", 0.0, 20.0, "upper clamp of the commanded speed", lo_open=True)
+    kp_u: float = _p(10.0, "N s/m", 0.0, 1e5, "surge PID: proportional gain (closed-loop time constant "
+                     "about m_u/(kp_u + d11) = 2.2 s)")
+    ki_u: float = _p(2.0, "N/m", 0.0, 1e5, "surge PID: integral gain")
+    kd_u: float = _p(0.0, "N s^2/m", 0.0, 1e5, "surge PID: derivative gain on the filtered speed error")
+    i_max_u: float = _p(2.0, "N", 0.0, 1e5, "surge PID: clamp of the integral term (anti-windup)")
+    kp_psi: float = _p(2.0, "N m/rad", 0.0, 1e5, "heading PID: proportional gain (natural frequency "
+                       "sqrt(kp/m33) = 0.85 rad/s)")
+    ki_psi: float = _p(0.2, "N m/(rad s)", 0.0, 1e5, "heading PID: integral gain")
+    kd_psi: float = _p(2.0, "N m s/rad", 0.0, 1e5, "heading PID: derivative gain on (psi_d' - r) (damping "
+                       "about 0.8 with N_r)")
+    i_max_psi: float = _p(1.0, "N m", 0.0, 1e5, "heading PID: clamp of the integral term (anti-windup)")
+    tf_los: float = _p(0.2, "s", 0.0, 10.0, "time constant of the angle command filter giving psi_d'",
+                       lo_open=True)
+
+    def __post_init__(self):
+        _validate(self)
+
+
+PARAM_CLASSES = (BacksteppingGains, RbfParams, TriggerParams, LosPidParams)
+
+
+def param_items(obj) -> Iterator[tuple[str, float, dict]]:
+    """(name, value, metadata) for every field of a parameter object."""
+    for f in dataclasses.fields(obj):
+        yield f.name, getattr(obj, f.name), dict(f.metadata)

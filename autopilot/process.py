@@ -1,0 +1,118 @@
+"""`msv-autopilot`: the event-triggered controller as a process on a UDP link.
+
+It answers each telemetry sample at once (a set-point only when the trigger fires; in
+lockstep also a step acknowledgement). Telemetry timeout: no telemetry for
+`link.telemetry_timeout` seconds enters the failsafe (a zero set-point is sent and the
+state is reported on stderr); telemetry coming back leaves it. A plant that restarts
+(its clock goes backwards) gets a fresh controller.
+
+On SIGTERM it writes its records (`autopilot.npz`, `autopilot.json`) to --out and exits.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import time
+from pathlib import Path
+
+from autopilot.node import AutopilotNode
+from autopilot.variants import VARIANTS
+from bridge.config import ConfigError
+from bridge.link import UdpLink
+from bridge.scenario import load
+from bridge.wire import mavlink
+
+
+class AutopilotProcess:
+    def __init__(self, node: AutopilotNode, link: UdpLink, telemetry_timeout: float, heartbeat_period: float):
+        self.node = node
+        self.link = link
+        self.telemetry_timeout = telemetry_timeout
+        self.heartbeat_period = heartbeat_period
+        self.last_telemetry: float | None = None
+        self.failsafe = False
+        self.failsafe_entries = 0
+        self.next_heartbeat = 0.0
+
+    def serve(self) -> None:
+        node, link = self.node, self.link
+        while True:
+            data = link.recv(min(self.heartbeat_period, self.telemetry_timeout / 4))
+            now = time.monotonic()
+            if data is not None:
+                before = node.telemetry_received
+                for reply in node.handle(data):
+                    link.send(reply)
+                if node.telemetry_received > before:
+                    self.last_telemetry = now
+                    if self.failsafe:
+                        self.failsafe = False
+                        print(f"msv-autopilot: telemetry back at t={node.last_usec * 1e-6:.3f} s: "
+                              f"failsafe cleared", file=sys.stderr, flush=True)
+            if (not self.failsafe and self.last_telemetry is not None
+                    and now - self.last_telemetry > self.telemetry_timeout):
+                self.failsafe = True
+                self.failsafe_entries += 1
+                link.send(node.failsafe_setpoint())
+                print(f"msv-autopilot: FAILSAFE: no telemetry for {now - self.last_telemetry:.2f} s: "
+                      f"commanding zero", file=sys.stderr, flush=True)
+            if now >= self.next_heartbeat:
+                link.send(node.codec.heartbeat(mavlink.MAV_TYPE_SURFACE_BOAT, mavlink.MAV_AUTOPILOT_GENERIC,
+                                               mavlink.MAV_MODE_FLAG_SAFETY_ARMED | mavlink.MAV_MODE_FLAG_HIL_ENABLED,
+                                               0, mavlink.MAV_STATE_CRITICAL if self.failsafe
+                                               else mavlink.MAV_STATE_ACTIVE))
+                self.next_heartbeat = now + self.heartbeat_period
+
+    def save(self, out: Path) -> None:
+        out.mkdir(parents=True, exist_ok=True)
+        self.node.log.save(out / "autopilot.npz")
+        info = {"autopilot": self.node.counts(), "link": self.link.counters.as_dict(),
+                "failsafe_entries": self.failsafe_entries, "failsafe": self.failsafe}
+        (out / "autopilot.json").write_text(json.dumps(info, indent=2))
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="msv-autopilot", description="event-triggered adaptive neural autopilot on a MAVLink UDP link")
+    p.add_argument("--scenario", required=True)
+    p.add_argument("--duration", type=float)
+    p.add_argument("--controller", choices=VARIANTS, default="paper")
+    p.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
+    p.add_argument("--port", type=int, default=0, help="UDP port to bind on 127.0.0.1 (0: any)")
+    p.add_argument("--plant-port", type=int, required=True, help="the plant's UDP port on 127.0.0.1")
+    p.add_argument("--out", required=True, help="directory for the records")
+    p.add_argument("--telemetry-timeout", type=float, help="override link.telemetry_timeout (s)")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    try:
+        sc = load(args.scenario)
+        if args.duration is not None:
+            sc = sc.with_duration(args.duration)
+    except ConfigError as exc:
+        print(f"msv-autopilot: {exc}", file=sys.stderr)
+        return 2
+    try:
+        link = UdpLink(args.port, args.plant_port)
+    except OSError as exc:
+        print(f"msv-autopilot: {exc}", file=sys.stderr)
+        return 2
+    node = AutopilotNode(sc, args.controller, lockstep=args.clock == "lockstep")
+    proc = AutopilotProcess(node, link, args.telemetry_timeout or sc.link.telemetry_timeout,
+                            1.0 / sc.link.heartbeat_rate)
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
+    signal.signal(signal.SIGINT, lambda *_: sys.exit(0))
+    print(f"READY {link.port}", flush=True)
+    try:
+        proc.serve()
+    finally:
+        proc.save(Path(args.out))
+        link.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,205 @@
+"""Event triggers for one actuator channel, eq. (20)-(22).
+
+The actuator holds the last transmitted command ``held = omega(t_k)``; the transmission
+error is ``e = held - omega``. Every trigger has ``check(omega, held, t, dt) -> bool``,
+called once per control sample with the continuous control ``omega`` computed at this
+sample, the value the actuator currently holds, the sample time and the time since the
+previous sample. ``True`` means: transmit ``omega`` now (the caller updates ``held``).
+The first call always fires (nothing has been transmitted yet).
+
+DynamicTrigger -- eq. (21)-(22) with the sign corrected, following Girard, "Dynamic
+triggering mechanisms for event-triggered control", IEEE TAC 60(7), 2015. With
+
+    g(omega, e) = h2 |omega| + a - h3 |e|        (a = abs_threshold > 0)
+    eta' = -h1 eta + g,   eta(0) = eta0 >= 0
+
+the channel fires when ``eta + h4 g < 0``. The paper prints ``>= 0``, which holds at
+every event instant (e = 0) and would fire continuously. The absolute term ``a`` (not in
+the paper; its ``omega - delta <= l`` bound implies one) keeps the threshold positive
+as omega -> 0, and ``dwell`` is a hard minimum time between two events of the channel.
+Equivalently: fire when ``|e| > (h2 |omega| + a + eta / h4) / h3``.
+
+Discrete time. At each call: (1) eta is integrated over the past step exactly for g held
+at its value after the previous decision (zero-order hold), ``eta <- eta e^{-h1 dt} +
+g (1 - e^{-h1 dt}) / h1``; (2) the firing test is evaluated with the current e; (3) on an
+event e becomes 0, so g is re-evaluated with e = 0 for the next step. Between events
+``g >= -eta/h4``, hence ``eta_k >= eta_{k-1} (e^{-h1 dt}(1 + h1 h4) - 1)/(h1 h4) >= 0``
+whenever ``dt <= ln(1 + h1 h4) / h1`` (``max_dt``; h4 when h1 = 0): Girard's property
+eta >= 0 holds exactly at the samples. eta is floored at 0: during a dwell the test may
+fail without an event (eta may then want to go negative), and a too-long step could
+violate the bound; the latter is counted in ``clamps`` (0 in a correct configuration).
+
+StaticTrigger -- relative threshold without the dynamic variable: fire when
+``|e| > relative |omega| + abs_threshold`` (and the dwell has passed).
+
+PeriodicTrigger -- fires at every sample (the time-triggered baseline).
+"""
+from __future__ import annotations
+
+import math
+
+__all__ = ["DynamicTrigger", "StaticTrigger", "PeriodicTrigger", "make_trigger_pair"]
+
+_DWELL_TOL = 1e-9  # s: float noise in sample times must not block an event exactly at the dwell
+
+
+def _nonneg(name: str, value: float, positive: bool = False) -> float:
+    value = float(value)
+    if not math.isfinite(value) or value < 0.0 or (positive and value == 0.0):
+        raise ValueError(f"{name} must be a finite number {'> 0' if positive else '>= 0'}, got {value!r}")
+    return value
+
+
+class _Base:
+    __slots__ = ("events", "t_last", "min_gap", "fired", "_started")
+
+    def _init_counters(self) -> None:
+        self.events = 0
+        self.t_last: float | None = None
+        self.min_gap = math.inf
+        self.fired = False
+        self._started = False
+
+    def _record(self, t: float) -> None:
+        if self.t_last is not None:
+            gap = t - self.t_last
+            if gap < self.min_gap:
+                self.min_gap = gap
+        self.t_last = t
+        self.events += 1
+
+
+class DynamicTrigger(_Base):
+    """Girard-type dynamic trigger, eq. (21)-(22) corrected; see the module docstring."""
+
+    __slots__ = ("h1", "h2", "h3", "h4", "eta0", "abs_threshold", "dwell", "eta", "clamps",
+                 "_g", "_dt", "_E", "_F", "_forced")
+
+    def __init__(self, h1: float, h2: float, h3: float, h4: float, eta0: float = 0.0,
+                 abs_threshold: float = 0.0, dwell: float = 0.0):
+        self.h1 = _nonneg("DynamicTrigger.h1", h1)
+        self.h2 = _nonneg("DynamicTrigger.h2", h2)
+        self.h3 = _nonneg("DynamicTrigger.h3", h3, positive=True)
+        self.h4 = _nonneg("DynamicTrigger.h4", h4, positive=True)
+        self.eta0 = _nonneg("DynamicTrigger.eta0", eta0)
+        self.abs_threshold = _nonneg("DynamicTrigger.abs_threshold", abs_threshold)
+        self.dwell = _nonneg("DynamicTrigger.dwell", dwell)
+        self._init_counters()
+        self.eta = self.eta0
+        self.clamps = 0
+        self._g = 0.0
+        self._dt = -1.0
+        self._E = 1.0
+        self._F = 0.0
+        self._forced = False
+
+    @property
+    def max_dt(self) -> float:
+        """Longest sample step for which eta >= 0 between events is guaranteed."""
+        if self.h1 == 0.0:
+            return self.h4
+        return math.log1p(self.h1 * self.h4) / self.h1
+
+    def threshold(self, omega: float) -> float:
+        """|e| above which the channel fires now (dwell aside)."""
+        return (self.h2 * abs(omega) + self.abs_threshold + self.eta / self.h4) / self.h3
+
+    def check(self, omega: float, held: float, t: float, dt: float) -> bool:
+        h2a = self.h2 * abs(omega) + self.abs_threshold
+        if not self._started:
+            self._started = True
+            self._record(t)
+            self._g = h2a
+            self.fired = True
+            return True
+        if dt > 0.0:
+            if dt != self._dt:
+                self._dt = dt
+                h1 = self.h1
+                if h1 > 0.0:
+                    self._E = math.exp(-h1 * dt)
+                    self._F = -math.expm1(-h1 * dt) / h1
+                else:
+                    self._E = 1.0
+                    self._F = dt
+            eta = self.eta * self._E + self._g * self._F
+            if eta < 0.0:
+                if not self._forced:
+                    self.clamps += 1
+                eta = 0.0
+            self.eta = eta
+        else:
+            eta = self.eta
+        g = h2a - self.h3 * abs(held - omega)
+        violated = eta + self.h4 * g < 0.0
+        if violated and (self.t_last is None or t - self.t_last >= self.dwell - _DWELL_TOL):
+            self._record(t)
+            self._g = h2a
+            self._forced = False
+            self.fired = True
+            return True
+        self._g = g
+        self._forced = violated
+        self.fired = False
+        return False
+
+
+class StaticTrigger(_Base):
+    """Fire when ``|held - omega| > relative |omega| + abs_threshold`` and the dwell has passed."""
+
+    __slots__ = ("relative", "abs_threshold", "dwell", "eta")
+
+    def __init__(self, relative: float, abs_threshold: float = 0.0, dwell: float = 0.0):
+        self.relative = _nonneg("StaticTrigger.relative", relative)
+        self.abs_threshold = _nonneg("StaticTrigger.abs_threshold", abs_threshold)
+        self.dwell = _nonneg("StaticTrigger.dwell", dwell)
+        self.eta = 0.0
+        self._init_counters()
+
+    def threshold(self, omega: float) -> float:
+        return self.relative * abs(omega) + self.abs_threshold
+
+    def check(self, omega: float, held: float, t: float, dt: float) -> bool:
+        if not self._started:
+            self._started = True
+        elif not (abs(held - omega) > self.relative * abs(omega) + self.abs_threshold
+                  and (self.t_last is None or t - self.t_last >= self.dwell - _DWELL_TOL)):
+            self.fired = False
+            return False
+        self._record(t)
+        self.fired = True
+        return True
+
+
+class PeriodicTrigger(_Base):
+    """Fires at every sample."""
+
+    __slots__ = ("eta",)
+
+    def __init__(self):
+        self.eta = 0.0
+        self._init_counters()
+
+    def threshold(self, omega: float) -> float:
+        return 0.0
+
+    def check(self, omega: float, held: float, t: float, dt: float) -> bool:
+        self._started = True
+        self._record(t)
+        self.fired = True
+        return True
+
+
+def make_trigger_pair(kind: str, params=None):
+    """(trigger_u, trigger_r) of ``kind`` in {"dynamic", "static", "periodic"} from TriggerParams."""
+    from autopilot.params import TriggerParams
+
+    p = params if params is not None else TriggerParams()
+    if kind == "dynamic":
+        return (DynamicTrigger(p.h1_u, p.h2_u, p.h3_u, p.h4_u, p.eta0_u, p.abs_u, p.dwell),
+                DynamicTrigger(p.h1_r, p.h2_r, p.h3_r, p.h4_r, p.eta0_r, p.abs_r, p.dwell))
+    if kind == "static":
+        return (StaticTrigger(p.static_rel, p.abs_u, p.dwell), StaticTrigger(p.static_rel, p.abs_r, p.dwell))
+    if kind == "periodic":
+        return PeriodicTrigger(), PeriodicTrigger()
+    raise ValueError(f"unknown trigger kind {kind!r}; expected dynamic, static or periodic")

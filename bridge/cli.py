@@ -1,0 +1,186 @@
+"""`msv-hil`: the user's command.
+
+    msv-hil scenarios                       list the packaged scenarios
+    msv-hil run [SCENARIO] --out DIR        run one scenario end to end (figures, metrics, CSV, logs)
+    msv-hil compare SCENARIO --out DIR      run every controller variant, write a table
+    msv-hil bench --out DIR                 run every benchmark beside its floor
+
+Exit status: 0 on success, 2 on bad input (scenario, option, port), 1 on a failed run.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from autopilot.variants import VARIANTS
+from bridge import scenario as scenarios
+from bridge.config import ConfigError
+from bridge.figures import draw
+from bridge.results import RunResult, write_csv, write_metrics
+
+COMPARISON = "no-sat-comp"
+TABLE_KEYS = ("rms_position_error_m", "max_position_error_m", "final_position_error_m", "rms_heading_error_rad",
+              "events_u", "events_r", "setpoint_messages", "setpoint_share", "min_inter_event_s",
+              "mean_inter_event_s", "max_abs_tau_u_N", "max_abs_tau_r_Nm", "saturated_fraction", "steps_per_s")
+
+
+class Progress:
+    """A one-line progress display on stderr (silent when stderr is not a terminal, except at the end)."""
+
+    def __init__(self, label: str):
+        self.label = label
+        self.tty = sys.stderr.isatty()
+
+    def __call__(self, fraction: float) -> None:
+        if self.tty:
+            bar = "#" * int(30 * fraction)
+            sys.stderr.write(f"\r{self.label:<28} [{bar:<30}] {100 * fraction:5.1f}%")
+            sys.stderr.flush()
+
+    def done(self, note: str = "") -> None:
+        if self.tty:
+            sys.stderr.write("\r" + " " * 70 + "\r")
+        sys.stderr.write(f"{self.label:<28} done {note}\n")
+
+
+def execute(sc, controller: str, transport: str, clock: str, out: Path | None = None) -> RunResult:
+    progress = Progress(f"{sc.name}/{controller} ({transport})")
+    if transport == "inprocess":
+        from bridge import inprocess
+        result = inprocess.run(sc, controller, progress)
+    else:
+        from bridge import launch
+        result = launch.run(sc, controller, clock, out, progress)
+    progress.done(f"in {result.wall_time_s:.2f} s")
+    return result
+
+
+def _save(result: RunResult, out: Path) -> dict:
+    out.mkdir(parents=True, exist_ok=True)
+    write_csv(result, out / "timeseries.csv")
+    return write_metrics(result, out / "metrics.json")
+
+
+def cmd_run(args) -> int:
+    sc = scenarios.load(args.scenario)
+    if args.duration is not None:
+        sc = sc.with_duration(args.duration)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    main = execute(sc, args.controller, args.transport, args.clock, out)
+    m = _save(main, out)
+    runs = [main]
+    if args.compare != "none" and args.compare != args.controller:
+        other = execute(sc, args.compare, args.transport, args.clock, out / "comparison" / args.compare)
+        _save(other, out / "comparison" / args.compare)
+        runs.append(other)
+    figs = draw(runs, out / "figures")
+    print(f"scenario {sc.name}, controller {args.controller}, transport {args.transport}"
+          + (f" ({args.clock})" if args.transport == "mavlink" else ""))
+    print(f"  rms position error {m['rms_position_error_m']:.4f} m after {sc.settle_time:g} s, "
+          f"max {m['max_position_error_m']:.4f} m; set-points {m['setpoint_messages']} of {m['steps']} steps")
+    print(f"  metrics:  {out / 'metrics.json'}")
+    print(f"  series:   {out / 'timeseries.csv'}")
+    print(f"  figures:  {out / 'figures'} ({len(figs)} PNG)")
+    for log in sorted(out.glob("*.tlog")):
+        print(f"  log:      {log}")
+    return 0
+
+
+def cmd_compare(args) -> int:
+    sc = scenarios.load(args.scenario)
+    if args.duration is not None:
+        sc = sc.with_duration(args.duration)
+    out = Path(args.out)
+    results, rows = [], []
+    for variant in VARIANTS:
+        r = execute(sc, variant, args.transport, args.clock, out / variant)
+        rows.append(_save(r, out / variant))
+        results.append(r)
+    draw(results, out / "figures")
+    table = compare_table(rows)
+    (out / "compare.md").write_text(table)
+    print(table)
+    return 0
+
+
+def _fmt(v) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return str(v)
+
+
+def compare_table(rows: list[dict]) -> str:
+    head = "| metric | " + " | ".join(r["controller"] for r in rows) + " |\n"
+    head += "|---|" + "---|" * len(rows) + "\n"
+    body = "".join(f"| {k} | " + " | ".join(_fmt(r.get(k)) for r in rows) + " |\n" for k in TABLE_KEYS)
+    sc = rows[0]
+    return (f"Scenario `{sc['scenario']}`, {sc['duration_s']:g} s at dt = {sc['dt_s']:g} s ({sc['steps']} steps), "
+            f"coefficients {sc['coefficients']}, transport {sc['transport']}; errors over t >= {sc['settle_time_s']:g} s.\n\n"
+            + head + body)
+
+
+def cmd_scenarios(args) -> int:
+    for name in scenarios.packaged_names():
+        sc = scenarios.load(name)
+        print(f"{name:<16} {sc.duration:>7g} s  {sc.description}")
+    return 0
+
+
+def cmd_bench(args) -> int:
+    from bridge.benchmarks import suite
+    return suite.main(Path(args.out), quick=args.quick)
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="msv-hil", description=__doc__.split("\n")[0])
+    sub = p.add_subparsers(dest="command", required=True)
+
+    def common(sp, scenario_default):
+        if scenario_default is None:
+            sp.add_argument("scenario", help="packaged scenario name or TOML file")
+        else:
+            sp.add_argument("scenario", nargs="?", default=scenario_default, help="packaged scenario name or TOML file")
+        sp.add_argument("--out", required=True, help="output directory")
+        sp.add_argument("--duration", type=float, help="override the scenario's duration (s)")
+        sp.add_argument("--transport", choices=("mavlink", "inprocess"), default="mavlink")
+        sp.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
+
+    r = sub.add_parser("run", help="run one scenario end to end")
+    common(r, "paper")
+    r.add_argument("--controller", choices=VARIANTS, default="paper")
+    r.add_argument("--compare", choices=VARIANTS + ("none",), default=COMPARISON,
+                   help="second controller overlaid in the figures (default no-sat-comp; 'none' to skip)")
+    r.set_defaults(func=cmd_run)
+    c = sub.add_parser("compare", help="run every controller variant and tabulate")
+    common(c, None)
+    c.set_defaults(func=cmd_compare)
+    s = sub.add_parser("scenarios", help="list packaged scenarios")
+    s.set_defaults(func=cmd_scenarios)
+    b = sub.add_parser("bench", help="run every benchmark beside its floor")
+    b.add_argument("--out", required=True)
+    b.add_argument("--quick", action="store_true", help="fewer repeats (for tests)")
+    b.set_defaults(func=cmd_bench)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except ConfigError as exc:
+        print(f"msv-hil: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        if "port" in str(exc) or "bind" in str(exc):
+            print(f"msv-hil: {exc}", file=sys.stderr)
+            return 2
+        raise
+
+
+if __name__ == "__main__":
+    sys.exit(main())

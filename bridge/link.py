@@ -1,0 +1,157 @@
+"""Datagram links between the plant and the autopilot, counted at the socket.
+
+`UdpLink` is a real UDP socket on 127.0.0.1; `MemoryLink` is the in-process channel
+that carries the same encoded frames between two objects. Both count, per direction
+and per kind of message (read from the MAVLink 2 header), datagrams and bytes, and can
+copy every datagram to a `.tlog`.
+"""
+from __future__ import annotations
+
+import select
+import socket
+import struct
+import time
+from collections import Counter, deque
+from pathlib import Path
+
+from bridge.wire import MSG_HEARTBEAT, MSG_ODOMETRY, MSG_SETPOINT, MSG_STEP_ACK
+
+LOOPBACK = "127.0.0.1"
+KINDS = {MSG_ODOMETRY: "telemetry", MSG_SETPOINT: "setpoint", MSG_STEP_ACK: "ack", MSG_HEARTBEAT: "heartbeat"}
+
+
+def kind_of(datagram: bytes) -> str:
+    if len(datagram) >= 10 and datagram[0] == 0xFD:
+        return KINDS.get(datagram[7] | datagram[8] << 8 | datagram[9] << 16, "other")
+    return "other"
+
+
+class LinkCounters:
+    def __init__(self):
+        self.tx: Counter[str] = Counter()
+        self.tx_bytes: Counter[str] = Counter()
+        self.rx: Counter[str] = Counter()
+        self.rx_bytes: Counter[str] = Counter()
+
+    def sent(self, datagram: bytes) -> None:
+        k = kind_of(datagram)
+        self.tx[k] += 1
+        self.tx_bytes[k] += len(datagram)
+
+    def received(self, datagram: bytes) -> None:
+        k = kind_of(datagram)
+        self.rx[k] += 1
+        self.rx_bytes[k] += len(datagram)
+
+    def as_dict(self) -> dict:
+        return {"tx": dict(self.tx), "tx_bytes": dict(self.tx_bytes),
+                "rx": dict(self.rx), "rx_bytes": dict(self.rx_bytes)}
+
+
+class Tlog:
+    """MAVLink telemetry log: 8-byte big-endian Unix time in microseconds, then the raw frame."""
+
+    def __init__(self, path: str | Path):
+        self._fh = open(path, "wb")
+        self._pack = struct.Struct(">Q").pack
+
+    def write(self, datagram: bytes) -> None:
+        self._fh.write(self._pack(int(time.time() * 1e6)) + datagram)
+
+    def close(self) -> None:
+        self._fh.close()
+
+
+class UdpLink:
+    """A UDP socket bound to 127.0.0.1:port that sends to one peer on loopback."""
+
+    def __init__(self, port: int = 0, peer_port: int | None = None, tlog: Tlog | None = None):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 21)
+        try:
+            self.sock.bind((LOOPBACK, port))
+        except OSError as exc:
+            self.sock.close()
+            raise OSError(exc.errno, f"cannot bind UDP {LOOPBACK}:{port}: {exc.strerror} (port in use?)") from None
+        self.sock.setblocking(False)
+        self.port = self.sock.getsockname()[1]
+        self.peer = (LOOPBACK, peer_port) if peer_port else None
+        self.counters = LinkCounters()
+        self.tlog = tlog
+
+    def send(self, datagram: bytes) -> None:
+        if self.peer is None:
+            return
+        try:
+            self.sock.sendto(datagram, self.peer)
+        except OSError:  # peer gone (ICMP port unreachable): the watchdogs notice, the link goes on
+            return
+        self.counters.sent(datagram)
+        if self.tlog:
+            self.tlog.write(datagram)
+
+    def recv(self, timeout: float) -> bytes | None:
+        """One datagram, waiting at most `timeout` seconds (0: poll)."""
+        try:
+            data = self.sock.recv(65535)
+        except (BlockingIOError, InterruptedError):
+            if timeout <= 0:
+                return None
+            ready, _, _ = select.select([self.sock], [], [], timeout)
+            if not ready:
+                return None
+            try:
+                data = self.sock.recv(65535)
+            except (BlockingIOError, ConnectionRefusedError, InterruptedError):
+                return None
+        except ConnectionRefusedError:
+            return None
+        self.counters.received(data)
+        if self.tlog:
+            self.tlog.write(data)
+        return data
+
+    def close(self) -> None:
+        self.sock.close()
+        if self.tlog:
+            self.tlog.close()
+
+
+class MemoryLink:
+    """One end of an in-process channel; `MemoryLink.pair()` makes two connected ends."""
+
+    def __init__(self):
+        self.inbox: deque[bytes] = deque()
+        self.other: MemoryLink | None = None
+        self.counters = LinkCounters()
+
+    @staticmethod
+    def pair() -> tuple[MemoryLink, MemoryLink]:
+        a, b = MemoryLink(), MemoryLink()
+        a.other, b.other = b, a
+        return a, b
+
+    def send(self, datagram: bytes) -> None:
+        self.counters.sent(datagram)
+        self.other.inbox.append(datagram)
+
+    def recv(self, timeout: float = 0.0) -> bytes | None:
+        if not self.inbox:
+            return None
+        data = self.inbox.popleft()
+        self.counters.received(data)
+        return data
+
+
+def free_udp_ports(n: int) -> list[int]:
+    """n distinct free UDP ports on 127.0.0.1 (bound, read and released together)."""
+    socks = []
+    try:
+        for _ in range(n):
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            s.bind((LOOPBACK, 0))
+            socks.append(s)
+        return [s.getsockname()[1] for s in socks]
+    finally:
+        for s in socks:
+            s.close()

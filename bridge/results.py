@@ -1,0 +1,151 @@
+"""What a run leaves behind: metrics.json, the time series as CSV, and the numbers behind them.
+
+A `RunResult` gathers the plant's record (true state, held and applied commands), the
+set-points the plant applied, the autopilot's record (control, trigger, errors) and the
+counters of both ends and of the link. Metrics are computed from it the same way for
+every transport.
+"""
+from __future__ import annotations
+
+import csv
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from autopilot.reference import make_reference
+from bridge.scenario import Scenario
+
+SATURATED_SHARE = 0.9  # a channel is saturated when |tau| >= 0.9 |tau_M| on its side
+
+
+@dataclass
+class RunResult:
+    scenario: Scenario
+    controller: str
+    transport: str
+    clock: str
+    states: dict[str, np.ndarray]  # plant record, one row per telemetry sample
+    setpoints: dict[str, np.ndarray]  # set-points applied by the plant
+    log: dict[str, np.ndarray]  # autopilot record, one row per telemetry processed
+    counts: dict = field(default_factory=dict)
+    wall_time_s: float = 0.0
+    latency_us: np.ndarray | None = None  # sensor-to-actuator, per set-point
+
+    def aligned_log(self) -> dict[str, np.ndarray]:
+        """Autopilot columns at the plant's sample times (NaN where no telemetry was processed)."""
+        t = self.states["t"]
+        lt = self.log["t"]
+        idx = np.searchsorted(lt, t - 1e-9)
+        ok = (idx < len(lt))
+        ok[ok] = np.abs(lt[idx[ok]] - t[ok]) < 1e-7
+        out = {}
+        for k, v in self.log.items():
+            col = np.full(len(t), np.nan)
+            col[ok] = v[idx[ok]]
+            out[k] = col
+        return out
+
+
+def position_error(result: RunResult) -> np.ndarray:
+    ref = dict(result.scenario.reference)
+    reference = make_reference(ref.pop("kind"), **ref)
+    s = result.states
+    xy_r = np.array([reference(t)[:2] for t in s["t"]])
+    return np.hypot(s["x"] - xy_r[:, 0], s["y"] - xy_r[:, 1])
+
+
+def _inter_event(t: np.ndarray, fired: np.ndarray) -> np.ndarray:
+    times = t[fired > 0.5]
+    return np.diff(times) if len(times) > 1 else np.empty(0)
+
+
+def _tau_bound_share(tau: np.ndarray, bounds: tuple[float, float]) -> np.ndarray:
+    tau_minus, tau_plus = bounds
+    return np.where(tau >= 0, tau / tau_plus, tau / tau_minus)
+
+
+def metrics(result: RunResult) -> dict:
+    sc = result.scenario
+    s = result.states
+    log = result.aligned_log()
+    t = s["t"]
+    err = position_error(result)
+    after = t >= sc.settle_time - 1e-9
+    psi_e = log["psi_e"][after]
+    psi_e = psi_e[np.isfinite(psi_e)]
+    iu = _inter_event(result.log["t"], result.log["fired_u"])
+    ir = _inter_event(result.log["t"], result.log["fired_r"])
+    intervals = np.concatenate([iu, ir])
+    steps = len(t) * sc.sensor_every
+    sat = (_tau_bound_share(s["tau_u"], sc.bounds_u) >= SATURATED_SHARE) | \
+          (_tau_bound_share(s["tau_r"], sc.bounds_r) >= SATURATED_SHARE)
+    wall = result.wall_time_s
+
+    def f(x):
+        return None if x is None or not math.isfinite(x) else float(x)
+
+    return {
+        "scenario": sc.name,
+        "controller": result.controller,
+        "transport": result.transport,
+        "clock": result.clock,
+        "coefficients": sc.coefficients.name,
+        "model": sc.model,
+        "duration_s": f(len(t) * sc.sensor_period),
+        "dt_s": sc.dt,
+        "steps": steps,
+        "samples": len(t),
+        "settle_time_s": sc.settle_time,
+        "rms_position_error_m": f(np.sqrt(np.mean(err[after] ** 2))) if after.any() else None,
+        "max_position_error_m": f(np.max(err[after])) if after.any() else None,
+        "final_position_error_m": f(err[-1]) if len(err) else None,
+        "rms_heading_error_rad": f(np.sqrt(np.mean(psi_e ** 2))) if len(psi_e) else None,
+        "events_u": int(np.sum(result.log["fired_u"] > 0.5)),
+        "events_r": int(np.sum(result.log["fired_r"] > 0.5)),
+        "setpoint_messages": int(len(result.setpoints["t"])),
+        "setpoint_share": f(len(result.setpoints["t"]) / steps) if steps else None,
+        "min_inter_event_s": f(intervals.min()) if len(intervals) else None,
+        "mean_inter_event_s": f(intervals.mean()) if len(intervals) else None,
+        "max_abs_tau_u_N": f(np.max(np.abs(s["tau_u"]))),
+        "max_abs_tau_r_Nm": f(np.max(np.abs(s["tau_r"]))),
+        "saturated_fraction": f(np.mean(sat)),
+        "wall_time_s": f(wall),
+        "steps_per_s": f(steps / wall) if wall > 0 else None,
+        "real_time_factor": f(len(t) * sc.sensor_period / wall) if wall > 0 else None,
+    }
+
+
+def latency_summary(latency_us: np.ndarray | None) -> dict | None:
+    if latency_us is None or len(latency_us) == 0:
+        return None
+    p50, p99 = np.percentile(latency_us, [50, 99])
+    return {"n": int(len(latency_us)), "p50_us": float(p50), "p99_us": float(p99),
+            "max_us": float(np.max(latency_us))}
+
+
+def write_csv(result: RunResult, path: Path) -> None:
+    s = result.states
+    log = result.aligned_log()
+    err = position_error(result)
+    cols = list(s) + [k for k in log if k != "t"] + ["position_error"]
+    data = [s[k] for k in s] + [log[k] for k in log if k != "t"] + [err]
+    with path.open("w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(cols)
+        for row in zip(*data):
+            w.writerow([f"{v:.10g}" for v in row])
+
+
+def write_metrics(result: RunResult, path: Path, extra: dict | None = None) -> dict:
+    m = metrics(result)
+    m["counts"] = result.counts
+    lat = latency_summary(result.latency_us)
+    if lat is not None:
+        m["latency_us"] = lat
+    if extra:
+        m.update(extra)
+    path.write_text(json.dumps(m, indent=2, sort_keys=False) + "\n")
+    return m

@@ -1,0 +1,223 @@
+"""Scenarios: one TOML file says what boat, what actuators, what sea, what path, what gains.
+
+`load(path_or_name)` validates every key (see docs/scenarios.md) and returns a frozen
+`Scenario`; any mistake raises `bridge.config.ConfigError` naming the file and the key,
+so nothing runs on a bad file. Packaged scenarios live in `bridge/scenarios/`.
+"""
+from __future__ import annotations
+
+import dataclasses
+import inspect
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from autopilot.params import BacksteppingGains, LosPidParams, RbfParams, TriggerParams
+from autopilot.reference import REFERENCES
+from bridge.config import ConfigError, Field, build, check_value, load_toml, read_table
+from plant_sim.coefficients import COEFFICIENT_SETS, Coefficients
+
+PACKAGED = Path(__file__).with_name("scenarios")
+
+
+@dataclass(frozen=True)
+class LinkParams:
+    """Liveness and timing of the plant-autopilot link (wall-clock seconds)."""
+
+    watchdog_timeout: float = field(default=1.0, metadata={
+        "unit": "s", "min": 0.0, "min_exclusive": True, "max": 60.0,
+        "doc": "plant: no valid set-point, acknowledgement or heartbeat from the autopilot for this long zeroes the actuators"})
+    telemetry_timeout: float = field(default=0.5, metadata={
+        "unit": "s", "min": 0.0, "min_exclusive": True, "max": 60.0,
+        "doc": "autopilot: no telemetry for this long enters the failsafe (zero command)"})
+    heartbeat_rate: float = field(default=4.0, metadata={
+        "unit": "Hz", "min": 0.0, "min_exclusive": True, "max": 100.0,
+        "doc": "rate of HEARTBEAT on the plant link from each end (real-time clock only)"})
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    file: str
+    description: str
+    duration: float  # s
+    dt: float  # s, physics step
+    sensor_every: int  # telemetry (and control) every this many physics steps
+    settle_time: float  # s, metrics over t >= settle_time
+    model: str
+    coefficients: Coefficients
+    initial_state: tuple[float, ...]
+    current: tuple[float, float] | None  # (speed m/s, direction rad) or None
+    bounds_u: tuple[float, float]  # (tau_minus, tau_plus) N
+    bounds_r: tuple[float, float]  # (tau_minus, tau_plus) N·m
+    sinusoids: tuple[tuple[str, float, float, float], ...]  # (channel, amplitude, omega, phase)
+    random: dict[str, Any] | None  # seeded random multisine or None
+    reference: dict[str, Any]  # {"kind": ..., **params}
+    gains: BacksteppingGains
+    rbf: RbfParams
+    trigger: TriggerParams
+    los_pid: LosPidParams
+    link: LinkParams
+
+    @property
+    def sensor_period(self) -> float:
+        return self.dt * self.sensor_every
+
+    @property
+    def samples(self) -> int:
+        """Number of telemetry/control samples in the run."""
+        return int(round(self.duration / self.sensor_period))
+
+    def with_duration(self, duration: float) -> Scenario:
+        if not (math.isfinite(duration) and duration > 0):
+            raise ConfigError("--duration", "duration", f"expected a number > 0 s, got {duration!r}")
+        return dataclasses.replace(self, duration=float(duration))
+
+
+_SCENARIO = [
+    Field("name", str, doc="scenario name"),
+    Field("description", str, "", doc="one line for `msv-hil scenarios`"),
+    Field("duration", float, min=0.0, min_exclusive=True, max=1e6, unit="s", doc="simulated time"),
+    Field("dt", float, 0.01, min=0.0, min_exclusive=True, max=0.1, unit="s", doc="physics (RK4) step"),
+    Field("sensor_every", int, 1, min=1, max=1000, doc="telemetry and control every this many physics steps"),
+    Field("settle_time", float, 60.0, min=0.0, unit="s", doc="metrics are taken over t >= settle_time"),
+]
+_PLANT = [
+    Field("model", str, "fossen", choices=("fossen", "paper-eq7"), doc="full 3-DOF Fossen model or the paper's eq. (7)"),
+    Field("coefficients", str, "B", choices=tuple(COEFFICIENT_SETS), doc="CyberShip II damping set"),
+    Field("initial_state", list, [0.0] * 6, length=6, unit="m, m, rad, m/s, m/s, rad/s", doc="x, y, psi, u, v, r at t = 0"),
+]
+_CURRENT = [
+    Field("speed", float, 0.0, min=0.0, max=2.0, unit="m/s", doc="constant current speed (NED)"),
+    Field("direction", float, 0.0, min=-2 * math.pi, max=2 * math.pi, unit="rad", doc="direction the current flows towards, from North"),
+]
+_ACTUATORS = [
+    Field("tau_u_minus", float, min=-1e5, max=0.0, max_exclusive=True, unit="N", doc="lower surge force bound (< 0)"),
+    Field("tau_u_plus", float, min=0.0, min_exclusive=True, max=1e5, unit="N", doc="upper surge force bound (> 0)"),
+    Field("tau_r_minus", float, min=-1e5, max=0.0, max_exclusive=True, unit="N·m", doc="lower yaw moment bound (< 0)"),
+    Field("tau_r_plus", float, min=0.0, min_exclusive=True, max=1e5, unit="N·m", doc="upper yaw moment bound (> 0)"),
+]
+_SINUSOID = [
+    Field("channel", str, choices=("u", "v", "r"), doc="surge force, sway force or yaw moment"),
+    Field("amplitude", float, min=0.0, max=1e4, unit="N or N·m", doc="amplitude"),
+    Field("omega", float, min=0.0, max=100.0, unit="rad/s", doc="angular frequency"),
+    Field("phase", float, 0.0, min=-10.0, max=10.0, unit="rad", doc="phase"),
+]
+_RANDOM = [
+    Field("seed", int, 0, min=0, max=2**32 - 1, doc="seed of the random-phase multisine"),
+    Field("amplitude", list, [0.0, 0.0, 0.0], length=3, min=0.0, unit="N, N, N·m", doc="bound per channel (u, v, r)"),
+    Field("band", list, [0.05, 1.0], length=2, min=0.0, unit="rad/s", doc="frequency band (w_min, w_max)"),
+    Field("components", int, 8, min=1, max=200, doc="number of sinusoids"),
+]
+_OVERRIDE_POSITIVE = {"m", "I_z"}
+
+
+def _coefficients(doc: dict, file, base: str) -> Coefficients:
+    coeffs = COEFFICIENT_SETS[base]
+    overrides = doc.get("overrides", {})
+    if not isinstance(overrides, dict):
+        raise ConfigError(file, "plant.overrides", "expected a table of coefficient = value")
+    names = [f.name for f in dataclasses.fields(Coefficients) if f.name not in ("name", "source")]
+    fields = [Field(n, float, getattr(coeffs, n), min=0.0 if n in _OVERRIDE_POSITIVE else -1e6,
+                    min_exclusive=n in _OVERRIDE_POSITIVE, max=1e6) for n in names]
+    values = read_table(overrides, fields, file, "plant.overrides")
+    if overrides:
+        return dataclasses.replace(coeffs, name=f"{coeffs.name} (overridden: {', '.join(sorted(overrides))})", **values)
+    return coeffs
+
+
+def _reference(table: Any, file) -> dict[str, Any]:
+    if not isinstance(table, dict) or "kind" not in table:
+        raise ConfigError(file, "reference.kind", f"missing value: expected one of {', '.join(map(repr, REFERENCES))}")
+    kind = check_value(Field("kind", str, choices=tuple(REFERENCES)), table["kind"], file, "reference.kind")
+    sig = inspect.signature(REFERENCES[kind])
+    fields = []
+    for p in sig.parameters.values():
+        default = p.default
+        if isinstance(default, tuple):
+            fields.append(Field(p.name, list, list(default), length=len(default)))
+        elif default is inspect.Parameter.empty:
+            fields.append(Field(p.name, float))
+        else:
+            fields.append(Field(p.name, float, float(default)))
+    params = read_table({k: v for k, v in table.items() if k != "kind"}, fields, file, "reference")
+    params = {k: tuple(v) if isinstance(v, list) else v for k, v in params.items()}
+    try:
+        REFERENCES[kind](**params)
+    except ValueError as exc:
+        raise ConfigError(file, "reference", str(exc)) from None
+    return {"kind": kind, **params}
+
+
+_SECTIONS = {"scenario", "plant", "actuators", "disturbance", "reference", "controller", "rbf",
+             "trigger", "los_pid", "link"}
+
+
+def resolve(name_or_path: str | Path) -> Path:
+    """A packaged scenario name ('paper') or a path to a TOML file."""
+    p = Path(name_or_path)
+    if p.suffix == ".toml" or p.exists():
+        return p
+    packaged = PACKAGED / f"{name_or_path}.toml"
+    if packaged.exists():
+        return packaged
+    raise ConfigError(name_or_path, "(file)", f"no such scenario; packaged: {', '.join(packaged_names())}")
+
+
+def packaged_names() -> list[str]:
+    return sorted(p.stem for p in PACKAGED.glob("*.toml"))
+
+
+def load(name_or_path: str | Path) -> Scenario:
+    path = resolve(name_or_path)
+    doc = load_toml(path)
+    file = str(path)
+    for section in doc:
+        if section not in _SECTIONS:
+            raise ConfigError(file, section, f"unknown section; allowed: {', '.join(sorted(_SECTIONS))}")
+    head = read_table(doc.get("scenario", {}), _SCENARIO, file, "scenario")
+    plant_doc = dict(doc.get("plant", {}))
+    current_doc = plant_doc.pop("current", None)
+    overrides_doc = plant_doc.pop("overrides", None)
+    plant = read_table(plant_doc, _PLANT, file, "plant")
+    coeffs = _coefficients({"overrides": overrides_doc or {}}, file, plant["coefficients"])
+    current = None
+    if current_doc is not None:
+        c = read_table(current_doc, _CURRENT, file, "plant.current")
+        current = (c["speed"], c["direction"]) if c["speed"] > 0 else None
+    act = read_table(doc.get("actuators", {}), _ACTUATORS, file, "actuators")
+    dist = doc.get("disturbance", {})
+    if not isinstance(dist, dict):
+        raise ConfigError(file, "disturbance", "expected a table")
+    for key in dist:
+        if key not in ("sinusoid", "random"):
+            raise ConfigError(file, f"disturbance.{key}", "unknown key; allowed: random, sinusoid")
+    sinus_list = dist.get("sinusoid", [])
+    if not isinstance(sinus_list, list):
+        raise ConfigError(file, "disturbance.sinusoid", "expected an array of tables [[disturbance.sinusoid]]")
+    sinusoids = []
+    for i, s in enumerate(sinus_list):
+        v = read_table(s, _SINUSOID, file, f"disturbance.sinusoid[{i}]")
+        sinusoids.append((v["channel"], v["amplitude"], v["omega"], v["phase"]))
+    random = None
+    if "random" in dist:
+        random = read_table(dist["random"], _RANDOM, file, "disturbance.random")
+        if random["band"][0] >= random["band"][1]:
+            raise ConfigError(file, "disturbance.random.band", "expected w_min < w_max")
+    if head["settle_time"] >= head["duration"]:
+        raise ConfigError(file, "scenario.settle_time", f"must be below scenario.duration ({head['duration']:g} s)")
+    return Scenario(
+        name=head["name"], file=file, description=head["description"],
+        duration=head["duration"], dt=head["dt"], sensor_every=head["sensor_every"],
+        settle_time=head["settle_time"], model=plant["model"], coefficients=coeffs,
+        initial_state=tuple(plant["initial_state"]), current=current,
+        bounds_u=(act["tau_u_minus"], act["tau_u_plus"]), bounds_r=(act["tau_r_minus"], act["tau_r_plus"]),
+        sinusoids=tuple(sinusoids), random=random,
+        reference=_reference(doc.get("reference"), file),
+        gains=build(BacksteppingGains, doc.get("controller"), file, "controller"),
+        rbf=build(RbfParams, doc.get("rbf"), file, "rbf"),
+        trigger=build(TriggerParams, doc.get("trigger"), file, "trigger"),
+        los_pid=build(LosPidParams, doc.get("los_pid"), file, "los_pid"),
+        link=build(LinkParams, doc.get("link"), file, "link"),
+    )

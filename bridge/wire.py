@@ -1,0 +1,170 @@
+"""The wire format of the plant-autopilot link: the one place that knows MAVLink fields.
+
+Every byte that crosses the HIL link, over UDP or through the in-process channel, is
+made and read here, with pymavlink's MAVLink 2 framing (common dialect):
+
+- telemetry, plant -> autopilot: ODOMETRY (331), pose in MAV_FRAME_LOCAL_NED, velocity
+  in MAV_FRAME_BODY_FRD, float32, `time_usec` = simulated time;
+- set-point, autopilot -> plant: HIL_ACTUATOR_CONTROLS (93), `controls[0]` = phi_u /
+  PHI_SCALE_u, `controls[1]` = phi_r / PHI_SCALE_r, `time_usec` = the telemetry sample
+  it answers, flag bit 0 = lockstep;
+- lockstep acknowledgement, autopilot -> plant: TIMESYNC (111) with `tc1` = the
+  `time_usec` of the telemetry processed and `ts1` = the `time_usec` of the newest
+  set-point sent so far (-1: none yet), so the plant knows which set-point to wait for;
+- HEARTBEAT from both ends (the plant as a non-vehicle component).
+
+docs/interfaces.md is the contract this module implements.
+"""
+from __future__ import annotations
+
+import math
+import os
+from collections import Counter
+from dataclasses import dataclass
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink.dialects.v20 import common as mavlink  # noqa: E402  (dialect after MAVLINK20)
+
+VESSEL_SYSTEM_ID = 1
+AUTOPILOT_COMPONENT = mavlink.MAV_COMP_ID_AUTOPILOT1  # 1
+PLANT_COMPONENT = mavlink.MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY  # 197: the component that publishes ODOMETRY
+PHI_SCALE_FACTOR = 5.0  # controls[i] = phi_i / (5 max(|tau_minus|, tau_plus)); the erf saturation is flat to 1e-9 there
+LOCKSTEP_FLAG = mavlink.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP
+_ZERO_COV = [0.0] * 21  # simulated ground truth: zero covariance
+_ZERO_CONTROLS = [0.0] * 14
+
+MSG_ODOMETRY = mavlink.MAVLINK_MSG_ID_ODOMETRY
+MSG_SETPOINT = mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS
+MSG_STEP_ACK = mavlink.MAVLINK_MSG_ID_TIMESYNC
+MSG_HEARTBEAT = mavlink.MAVLINK_MSG_ID_HEARTBEAT
+
+
+def phi_scale(bounds: tuple[float, float]) -> float:
+    """Full scale of a set-point channel for actuator bounds (tau_minus, tau_plus)."""
+    tau_minus, tau_plus = bounds
+    return PHI_SCALE_FACTOR * max(-tau_minus, tau_plus)
+
+
+def usec(t: float) -> int:
+    """Simulated time in integer microseconds (the wire's clock)."""
+    return int(round(t * 1e6))
+
+
+@dataclass(frozen=True)
+class Telemetry:
+    time_usec: int
+    state: tuple[float, float, float, float, float, float]  # x, y, psi, u, v, r
+
+
+@dataclass(frozen=True)
+class Setpoint:
+    time_usec: int
+    phi_u: float
+    phi_r: float
+    lockstep: bool
+
+
+@dataclass(frozen=True)
+class StepAck:
+    time_usec: int
+    last_setpoint_usec: int  # -1: no set-point sent yet
+
+
+class Codec:
+    """Encoder and per-datagram decoder for one end of a link.
+
+    `decode(datagram)` returns the messages a datagram holds; anything that is not a
+    valid frame is dropped and counted in `rejected` by cause (bad CRC, bad prefix,
+    truncated, unknown message id, bad signature, ...).
+    """
+
+    def __init__(self, system_id: int, component_id: int):
+        self.mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+        self.mav.robust_parsing = True
+        self.rejected: Counter[str] = Counter()
+
+    # -- encoding -------------------------------------------------------------------
+    def odometry(self, time_usec: int, state) -> bytes:
+        x, y, psi, u, v, r = state
+        half = 0.5 * psi
+        q = [math.cos(half), 0.0, 0.0, math.sin(half)]  # yaw-only attitude, NED
+        return self.mav.odometry_encode(
+            time_usec, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,
+            x, y, 0.0, q, u, v, 0.0, 0.0, 0.0, r, _ZERO_COV, _ZERO_COV,
+            0, mavlink.MAV_ESTIMATOR_TYPE_NAIVE, 100).pack(self.mav)
+
+    def setpoint(self, time_usec: int, phi_u: float, phi_r: float,
+                 scale_u: float, scale_r: float, lockstep: bool) -> bytes:
+        c_u = min(1.0, max(-1.0, phi_u / scale_u))
+        c_r = min(1.0, max(-1.0, phi_r / scale_r))
+        mode = mavlink.MAV_MODE_FLAG_SAFETY_ARMED | mavlink.MAV_MODE_FLAG_HIL_ENABLED | mavlink.MAV_MODE_FLAG_AUTO_ENABLED
+        return self.mav.hil_actuator_controls_encode(
+            time_usec, [c_u, c_r] + _ZERO_CONTROLS, mode, LOCKSTEP_FLAG if lockstep else 0).pack(self.mav)
+
+    def step_ack(self, time_usec: int, last_setpoint_usec: int) -> bytes:
+        return self.mav.timesync_encode(time_usec, last_setpoint_usec).pack(self.mav)
+
+    def heartbeat(self, mav_type: int, autopilot: int, base_mode: int = 0,
+                  custom_mode: int = 0, system_status: int = mavlink.MAV_STATE_ACTIVE) -> bytes:
+        return self.mav.heartbeat_encode(mav_type, autopilot, base_mode, custom_mode,
+                                         system_status).pack(self.mav)
+
+    def component_heartbeat(self) -> bytes:
+        """HEARTBEAT of a non-vehicle component (the plant): no ground station takes it for the boat."""
+        return self.heartbeat(mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID)
+
+    # -- decoding -------------------------------------------------------------------
+    def decode(self, datagram: bytes) -> list:
+        mav = self.mav
+        try:
+            msgs = mav.parse_buffer(datagram) or []
+        except Exception as exc:  # pymavlink raises on a few malformed headers even when robust
+            self.rejected[f"parse error: {type(exc).__name__}"] += 1
+            msgs = []
+        if mav.buf_len() > 0:  # a frame cut off at the end of the datagram
+            self.rejected["truncated"] += 1
+            mav.buf = bytearray()
+            mav.buf_index = 0
+            mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+        good = []
+        for m in msgs:
+            mid = m.get_msgId()
+            if mid == mavlink.MAVLINK_MSG_ID_BAD_DATA:
+                self.rejected[_cause(m.reason)] += 1
+            elif mid == mavlink.MAVLINK_MSG_ID_UNKNOWN:
+                self.rejected["unknown message id"] += 1
+            else:
+                good.append(m)
+        return good
+
+
+def _cause(reason: str) -> str:
+    reason = reason.lower()
+    for key in ("crc", "prefix", "signature", "length", "incompat", "unpack", "instantiate"):
+        if key in reason:
+            return {"crc": "bad crc", "prefix": "bad prefix", "signature": "bad signature",
+                    "length": "bad length", "incompat": "bad flags", "unpack": "bad payload",
+                    "instantiate": "bad payload"}[key]
+    return "malformed"
+
+
+def read_telemetry(m) -> Telemetry | None:
+    """ODOMETRY -> Telemetry; None if a field is not finite (the sample is refused)."""
+    q0, q3 = m.q[0], m.q[3]
+    psi = 2.0 * math.atan2(q3, q0)
+    state = (m.x, m.y, psi, m.vx, m.vy, m.yawspeed)
+    if not all(math.isfinite(s) for s in state):
+        return None
+    return Telemetry(m.time_usec, state)
+
+
+def read_setpoint(m, scale_u: float, scale_r: float) -> Setpoint | None:
+    """HIL_ACTUATOR_CONTROLS -> Setpoint in N and N·m; None if a channel is not finite or outside -1..1."""
+    c_u, c_r = m.controls[0], m.controls[1]
+    if not (math.isfinite(c_u) and math.isfinite(c_r)) or abs(c_u) > 1.0 or abs(c_r) > 1.0:
+        return None
+    return Setpoint(m.time_usec, c_u * scale_u, c_r * scale_r, bool(m.flags & LOCKSTEP_FLAG))
+
+
+def read_step_ack(m) -> StepAck:
+    return StepAck(m.tc1, m.ts1)

@@ -1,0 +1,105 @@
+"""plant_sim as a MAVLink endpoint: telemetry out, set-points and step acknowledgements in.
+
+Transport-agnostic: `telemetry()` returns the frame to send, `handle(datagram)` takes
+whatever arrived. The same object runs behind the in-process channel and behind UDP
+(plant_sim.process), so both transports compute identical trajectories.
+"""
+from __future__ import annotations
+
+from collections import Counter
+
+from bridge.record import Recorder
+from bridge.scenario import Scenario
+from bridge.wire import (MSG_HEARTBEAT, MSG_SETPOINT, MSG_STEP_ACK, PLANT_COMPONENT, VESSEL_SYSTEM_ID,
+                         Codec, StepAck, phi_scale, read_setpoint, read_step_ack, usec)
+from plant_sim.disturbance import NoDisturbance, RandomMultisine, Sinusoids, Sum
+from plant_sim.dynamics import MODELS
+from plant_sim.plant import Plant
+
+STATE_COLUMNS = ("t", "x", "y", "psi", "u", "v", "r", "phi_u", "phi_r", "tau_u", "tau_r")
+SETPOINT_COLUMNS = ("t", "time_usec", "phi_u", "phi_r")
+
+
+def build_disturbance(scenario: Scenario):
+    parts = []
+    if scenario.sinusoids:
+        parts.append(Sinusoids(scenario.sinusoids))
+    if scenario.random is not None and any(a > 0 for a in scenario.random["amplitude"]):
+        r = scenario.random
+        parts.append(RandomMultisine(seed=r["seed"], amplitude=tuple(r["amplitude"]),
+                                     band=tuple(r["band"]), n_components=r["components"]))
+    if not parts:
+        return NoDisturbance()
+    return parts[0] if len(parts) == 1 else Sum(*parts)
+
+
+def build_plant(scenario: Scenario) -> Plant:
+    model = MODELS[scenario.model](scenario.coefficients)
+    return Plant(model, scenario.dt, scenario.bounds_u, scenario.bounds_r,
+                 disturbance=build_disturbance(scenario), state0=scenario.initial_state,
+                 current=scenario.current)
+
+
+class PlantNode:
+    """Encodes the plant's state as telemetry and applies the set-points it is sent."""
+
+    def __init__(self, scenario: Scenario, system_id: int = VESSEL_SYSTEM_ID):
+        self.plant = build_plant(scenario)
+        self.sensor_every = scenario.sensor_every
+        self.system_id = system_id
+        self.scale_u = phi_scale(scenario.bounds_u)
+        self.scale_r = phi_scale(scenario.bounds_r)
+        self.codec = Codec(system_id, PLANT_COMPONENT)
+        self.states = Recorder(STATE_COLUMNS)
+        self.setpoints = Recorder(SETPOINT_COLUMNS)
+        self.refused: Counter[str] = Counter()  # valid frames the plant would not apply
+        self.last_setpoint_usec = -1
+        self.last_ack: StepAck | None = None
+        self.setpoints_applied = 0
+
+    def telemetry(self) -> bytes:
+        """Record the current sample and return its ODOMETRY frame."""
+        p = self.plant
+        self.states.add((p.t, *p.state, *p.phi, *p.tau))
+        return self.codec.odometry(usec(p.t), p.state)
+
+    def handle(self, datagram: bytes) -> int:
+        """Apply what a datagram holds; return how many valid messages came from our autopilot."""
+        valid = 0
+        for m in self.codec.decode(datagram):
+            if m.get_srcSystem() != self.system_id:
+                self.refused["wrong system id"] += 1
+                continue
+            mid = m.get_msgId()
+            if mid == MSG_SETPOINT:
+                sp = read_setpoint(m, self.scale_u, self.scale_r)
+                if sp is None:
+                    self.refused["non-finite or out-of-range set-point"] += 1
+                    continue
+                if sp.time_usec <= self.last_setpoint_usec:
+                    self.refused["stale or duplicate set-point"] += 1
+                    continue
+                self.plant.set_command(sp.phi_u, sp.phi_r)
+                self.last_setpoint_usec = sp.time_usec
+                self.setpoints_applied += 1
+                self.setpoints.add((self.plant.t, sp.time_usec, sp.phi_u, sp.phi_r))
+            elif mid == MSG_STEP_ACK:
+                self.last_ack = read_step_ack(m)
+            elif mid != MSG_HEARTBEAT:
+                self.refused["unexpected message"] += 1
+                continue
+            valid += 1
+        return valid
+
+    def advance(self) -> None:
+        """Integrate one sensor period with the held command (zero-order hold)."""
+        step = self.plant.step
+        for _ in range(self.sensor_every):
+            step()
+
+    def zero_actuators(self) -> None:
+        self.plant.set_command(0.0, 0.0)
+
+    def counts(self) -> dict:
+        return {"setpoints_applied": self.setpoints_applied, "refused": dict(self.refused),
+                "rejected": dict(self.codec.rejected)}

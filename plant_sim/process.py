@@ -1,0 +1,192 @@
+"""`msv-plant`: the simulated boat as a process on a UDP link.
+
+Two clocks:
+- lockstep: send telemetry for sample k, wait for the autopilot's acknowledgement of
+  k (and the set-point it names), then integrate to k+1. Lost frames are recovered by
+  resending the telemetry; the autopilot answers a repeat with the same frames.
+- realtime: integrate on the wall clock at the scenario's rate, never wait; apply
+  each set-point at the next step boundary.
+
+Actuator watchdog: no valid message from the autopilot (set-point, acknowledgement or
+heartbeat) for `link.watchdog_timeout` seconds zeroes the actuators and says so on
+stderr; the next valid set-point re-engages them.
+
+On exit it writes its records (`plant.npz`, `plant_setpoints.npz`, `plant.json`) to --out.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from bridge.config import ConfigError
+from bridge.link import Tlog, UdpLink
+from bridge.scenario import load
+from bridge.wire import usec
+from plant_sim.node import PlantNode
+
+RESEND_S = 0.05  # lockstep: resend telemetry when no acknowledgement came for this long
+
+
+class PlantProcess:
+    def __init__(self, node: PlantNode, link: UdpLink, samples: int, period: float,
+                 watchdog_timeout: float, heartbeat_period: float):
+        self.node = node
+        self.link = link
+        self.samples = samples
+        self.period = period
+        self.watchdog_timeout = watchdog_timeout
+        self.heartbeat_period = heartbeat_period
+        self.sent_at: dict[int, int] = {}  # time_usec -> perf_counter_ns of telemetry sent
+        self.latency_ns: list[int] = []
+        self.last_peer = time.monotonic()
+        self.watchdog_trips = 0
+        self.watchdog_tripped = False
+        self.overruns = 0  # realtime: steps started late by more than one period
+        self.resends = 0
+        self.next_heartbeat = 0.0
+
+    # -- shared -------------------------------------------------------------------
+    def _send_telemetry(self) -> int:
+        frame = self.node.telemetry()
+        t_us = usec(self.node.plant.t)
+        self.sent_at[t_us] = time.perf_counter_ns()
+        self.link.send(frame)
+        self._last_frame = frame
+        return t_us
+
+    def _receive(self, timeout: float) -> None:
+        data = self.link.recv(timeout)
+        if data is None:
+            return
+        node = self.node
+        before = node.setpoints_applied
+        valid = node.handle(data)
+        if valid:
+            self.last_peer = time.monotonic()
+        if node.setpoints_applied > before:
+            sent = self.sent_at.pop(node.last_setpoint_usec, None)
+            if sent is not None:
+                self.latency_ns.append(time.perf_counter_ns() - sent)
+            if self.watchdog_tripped:
+                self.watchdog_tripped = False
+                print(f"msv-plant: set-points resumed at t={node.plant.t:.3f} s", file=sys.stderr, flush=True)
+
+    def _watchdog(self, now: float) -> None:
+        if not self.watchdog_tripped and now - self.last_peer > self.watchdog_timeout:
+            self.node.zero_actuators()
+            self.watchdog_tripped = True
+            self.watchdog_trips += 1
+            print(f"msv-plant: WATCHDOG: nothing from the autopilot for {now - self.last_peer:.2f} s: "
+                  f"actuators zeroed at t={self.node.plant.t:.3f} s", file=sys.stderr, flush=True)
+
+    def _heartbeat(self, now: float) -> None:
+        if now >= self.next_heartbeat:
+            self.link.send(self.node.codec.component_heartbeat())
+            self.next_heartbeat = now + self.heartbeat_period
+
+    def _progress(self, k: int) -> None:
+        if k % max(1, self.samples // 100) == 0:
+            print(f"PROGRESS {k} {self.samples}", flush=True)
+
+    # -- clocks -------------------------------------------------------------------
+    def lockstep(self) -> None:
+        node = self.node
+        for k in range(self.samples):
+            t_us = self._send_telemetry()
+            self._progress(k)
+            waited_since = time.monotonic()
+            while True:
+                ack = node.last_ack
+                if ack is not None and ack.time_usec == t_us and node.last_setpoint_usec >= ack.last_setpoint_usec:
+                    break
+                self._receive(RESEND_S)
+                now = time.monotonic()
+                if now - waited_since > RESEND_S:
+                    self._watchdog(now)
+                    self.link.send(self._last_frame)
+                    self.resends += 1
+                    waited_since = now
+            node.advance()
+            self._heartbeat(time.monotonic())
+
+    def realtime(self) -> None:
+        node = self.node
+        start = time.monotonic()
+        k = 0
+        while k < self.samples:
+            now = time.monotonic()
+            due = start + k * self.period
+            if now >= due:
+                if now - due > self.period:
+                    self.overruns += 1
+                self._send_telemetry()
+                self._progress(k)
+                node.advance()
+                k += 1
+                if len(self.sent_at) > 1000:  # set-points never answer most samples: keep the map small
+                    for key in list(self.sent_at)[:500]:
+                        del self.sent_at[key]
+            else:
+                self._receive(due - now)
+            now = time.monotonic()
+            self._watchdog(now)
+            self._heartbeat(now)
+
+    def save(self, out: Path) -> None:
+        out.mkdir(parents=True, exist_ok=True)
+        self.node.states.save(out / "plant.npz")
+        self.node.setpoints.save(out / "plant_setpoints.npz")
+        np.save(out / "latency_ns.npy", np.asarray(self.latency_ns, dtype=np.int64))
+        info = {"plant": self.node.counts(), "link": self.link.counters.as_dict(),
+                "watchdog_trips": self.watchdog_trips, "overruns": self.overruns, "resends": self.resends}
+        (out / "plant.json").write_text(json.dumps(info, indent=2))
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="msv-plant", description="CyberShip II plant on a MAVLink UDP link")
+    p.add_argument("--scenario", required=True)
+    p.add_argument("--duration", type=float)
+    p.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
+    p.add_argument("--port", type=int, default=0, help="UDP port to bind on 127.0.0.1 (0: any)")
+    p.add_argument("--autopilot-port", type=int, required=True, help="the autopilot's UDP port on 127.0.0.1")
+    p.add_argument("--out", required=True, help="directory for the records")
+    p.add_argument("--tlog", help="write every datagram of the link to this .tlog")
+    p.add_argument("--watchdog-timeout", type=float, help="override link.watchdog_timeout (s)")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    try:
+        sc = load(args.scenario)
+        if args.duration is not None:
+            sc = sc.with_duration(args.duration)
+    except ConfigError as exc:
+        print(f"msv-plant: {exc}", file=sys.stderr)
+        return 2
+    try:
+        link = UdpLink(args.port, args.autopilot_port, Tlog(args.tlog) if args.tlog else None)
+    except OSError as exc:
+        print(f"msv-plant: {exc}", file=sys.stderr)
+        return 2
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
+    proc = PlantProcess(PlantNode(sc), link, sc.samples, sc.sensor_period,
+                        args.watchdog_timeout or sc.link.watchdog_timeout, 1.0 / sc.link.heartbeat_rate)
+    print(f"READY {link.port}", flush=True)
+    try:
+        proc.lockstep() if args.clock == "lockstep" else proc.realtime()
+        print("DONE", flush=True)
+    finally:
+        proc.save(Path(args.out))
+        link.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
