@@ -65,51 +65,49 @@ class BacksteppingGains:
     k41: float = _p(0.4, "1/s", 0.0, 100.0, "eq. (17): linear yaw-rate-error gain (paper: 0.4)")
     k42: float = _p(0.05, "rad/s^2", 0.0, 100.0, "eq. (17): smoothed-sign yaw-rate-error gain (paper: 0.05)")
     # --- smoothing constants the paper does not give --------------------------------------
-    delta: float = _p(0.5, "m", 0.0, 100.0,
+    delta: float = _p(0.5, "m", 1e-6, 100.0,
                       "eq. (12): smoothing of z_e/sqrt(|z_e|^2+delta^2); 0.5 m, since 0.1 m let psi* swing "
-                      "near convergence and spin the boat (notes 6)", lo_open=True)
-    delta_psi: float = _p(0.5, "rad", 0.0, 10.0,
+                      "near convergence and spin the boat (notes 6)")
+    delta_psi: float = _p(0.5, "rad", 1e-6, 10.0,
                           "eq. (12)-(13): smoothing of psi_e/sqrt(psi_e^2+delta^2); the paper reuses delta, "
-                          "kept separate because the units differ; same number as delta", lo_open=True)
-    zeta: float = _p(0.1, "m/s | rad/s", 0.0, 100.0,
+                          "kept separate because the units differ; same number as delta")
+    zeta: float = _p(0.1, "m/s | rad/s", 1e-6, 100.0,
                      "eq. (17): smoothing of u_e/sqrt(u_e^2+zeta^2) and r_e/sqrt(r_e^2+zeta^2); about the "
-                     "size of the velocity errors expected in a turn", lo_open=True)
-    w_u: float = _p(0.1, "m/s", 0.0, 100.0,
+                     "size of the velocity errors expected in a turn")
+    w_u: float = _p(0.1, "m/s", 1e-6, 100.0,
                     "eq. (17), (19): width of tanh(u_e/w_u) in the robust term (paper's varpi_u); Lemma 2 "
-                    "residual 0.2785 w_u", lo_open=True)
-    w_r: float = _p(0.1, "rad/s", 0.0, 100.0,
-                    "eq. (17), (19): width of tanh(r_e/w_r) (paper's varpi_r)", lo_open=True)
+                    "residual 0.2785 w_u")
+    w_r: float = _p(0.1, "rad/s", 1e-6, 100.0,
+                    "eq. (17), (19): width of tanh(r_e/w_r) (paper's varpi_r)")
     # --- adaptive laws eq. (18)-(19) ------------------------------------------------------
     gamma_wu: float = _p(1.0, "1", 0.0, 1000.0, "eq. (18): adaptation rate of W_u (gamma = 1: notes 6, "
                          "gamma 2 with lambda 0.01 wound up)")
-    lambda_wu: float = _p(1.0, "1", 0.0, 1000.0, "eq. (18): leakage of W_u; > 0 also bounds every weight by "
-                          "max(|W(0)|, 1/lambda)", lo_open=True)
+    lambda_wu: float = _p(1.0, "1", 1e-6, 1000.0, "eq. (18): leakage of W_u; > 0 also bounds every weight by "
+                          "max(|W(0)|, 1/lambda)")
     gamma_wr: float = _p(1.0, "1", 0.0, 1000.0, "eq. (18): adaptation rate of W_r")
-    lambda_wr: float = _p(1.0, "1", 0.0, 1000.0, "eq. (18): leakage of W_r (> 0)", lo_open=True)
+    lambda_wr: float = _p(1.0, "1", 1e-6, 1000.0, "eq. (18): leakage of W_r (> 0)")
     gamma_du: float = _p(1.0, "1", 0.0, 1000.0, "eq. (19): adaptation rate of dhat_u")
-    lambda_du: float = _p(1.0, "1", 0.0, 1000.0, "eq. (19): leakage of dhat_u (> 0)", lo_open=True)
+    lambda_du: float = _p(1.0, "1", 1e-6, 1000.0, "eq. (19): leakage of dhat_u (> 0)")
     gamma_dr: float = _p(1.0, "1", 0.0, 1000.0, "eq. (19): adaptation rate of dhat_r")
-    lambda_dr: float = _p(1.0, "1", 0.0, 1000.0, "eq. (19): leakage of dhat_r (> 0)", lo_open=True)
+    lambda_dr: float = _p(1.0, "1", 1e-6, 1000.0, "eq. (19): leakage of dhat_r (> 0)")
     # --- command filters (derivatives u*', psi*', r*') ------------------------------------
-    tf_u: float = _p(0.1, "s", 0.0, 10.0, "time constant of the command filter giving u* and u*'",
-                     lo_open=True)
-    tf_psi: float = _p(0.1, "s", 0.0, 10.0, "time constant of the (angle) command filter giving psi* and "
-                       "psi*'", lo_open=True)
-    tf_r: float = _p(0.1, "s", 0.0, 10.0, "time constant of the command filter giving r* and r*'",
-                     lo_open=True)
+    tf_u: float = _p(0.1, "s", 1e-4, 10.0, "time constant of the command filter giving u* and u*'")
+    tf_psi: float = _p(0.1, "s", 1e-4, 10.0, "time constant of the (angle) command filter giving psi* and "
+                       "psi*'")
+    tf_r: float = _p(0.1, "s", 1e-4, 10.0, "time constant of the command filter giving r* and r*'")
     # --- nominal model and numerical guards -----------------------------------------------
-    m_u: float = _p(25.8, "kg", 0.0, 1e5, "eq. (17): surge mass the controller uses (CyberShip II "
-                    "m - X_udot = 25.8)", lo_open=True)
-    m_r: float = _p(2.76, "kg m^2", 0.0, 1e5, "eq. (17): yaw inertia the controller uses (CyberShip II "
-                    "I_z - N_rdot = 2.76)", lo_open=True)
-    alpha_eps: float = _p(1e-3, "m/s", 0.0, 10.0, "below this |alpha| the heading psi* = atan2(alpha) is "
-                          "undefined and the previous psi* is held", lo_open=True)
-    dt_max: float = _p(0.5, "s", 0.0, 60.0, "longest step the filters and adaptive laws integrate over; a "
-                       "longer telemetry gap is integrated as dt_max", lo_open=True)
+    m_u: float = _p(25.8, "kg", 1e-3, 1e5, "eq. (17): surge mass the controller uses (CyberShip II "
+                    "m - X_udot = 25.8)")
+    m_r: float = _p(2.76, "kg m^2", 1e-3, 1e5, "eq. (17): yaw inertia the controller uses (CyberShip II "
+                    "I_z - N_rdot = 2.76)")
+    alpha_eps: float = _p(1e-3, "m/s", 1e-9, 10.0, "below this |alpha| the heading psi* = atan2(alpha) is "
+                          "undefined and the previous psi* is held")
+    dt_max: float = _p(0.5, "s", 1e-4, 60.0, "longest step the filters and adaptive laws integrate over; a "
+                       "longer telemetry gap is integrated as dt_max")
     phi_clip: float = _p(5.0, "1", 1.0, 1000.0, "commands are clipped to +-phi_clip*max(|tau-|,|tau+|); at "
                          "5 the erf saturation is flat to 1e-9, so the clip never changes the applied force")
-    dhat_max: float = _p(1e3, "m/s^2 | rad/s^2", 0.0, 1e9, "upper clamp of the adaptive bounds dhat_u, "
-                         "dhat_r (numerical guard only)", lo_open=True)
+    dhat_max: float = _p(1e3, "m/s^2 | rad/s^2", 1e-6, 1e9, "upper clamp of the adaptive bounds dhat_u, "
+                         "dhat_r (numerical guard only)")
 
     def __post_init__(self):
         _validate(self)
@@ -172,14 +170,13 @@ class TriggerParams:
 
     h1_u: float = _p(1.0, "1/s", 0.0, 1000.0, "surge: decay rate of eta_u (paper h11)")
     h2_u: float = _p(0.05, "1", 0.0, 100.0, "surge: relative threshold weight of |omega_u| (paper h12)")
-    h3_u: float = _p(1.0, "1", 0.0, 100.0, "surge: weight of the transmission error |e_u| (paper h13)",
-                     lo_open=True)
-    h4_u: float = _p(1.0, "s", 0.0, 1000.0, "surge: weight of the static part in the firing test (paper "
-                     "h14); eta stays >= 0 between events if dt <= ln(1+h1*h4)/h1", lo_open=True)
+    h3_u: float = _p(1.0, "1", 1e-6, 100.0, "surge: weight of the transmission error |e_u| (paper h13)")
+    h4_u: float = _p(1.0, "s", 1e-6, 1000.0, "surge: weight of the static part in the firing test (paper "
+                     "h14); eta stays >= 0 between events if dt <= ln(1+h1*h4)/h1")
     h1_r: float = _p(1.0, "1/s", 0.0, 1000.0, "yaw: decay rate of eta_r (paper h21)")
     h2_r: float = _p(0.05, "1", 0.0, 100.0, "yaw: relative threshold weight of |omega_r| (paper h22)")
-    h3_r: float = _p(1.0, "1", 0.0, 100.0, "yaw: weight of |e_r| (paper h23)", lo_open=True)
-    h4_r: float = _p(1.0, "s", 0.0, 1000.0, "yaw: weight of the static part (paper h24)", lo_open=True)
+    h3_r: float = _p(1.0, "1", 1e-6, 100.0, "yaw: weight of |e_r| (paper h23)")
+    h4_r: float = _p(1.0, "s", 1e-6, 1000.0, "yaw: weight of the static part (paper h24)")
     eta0_u: float = _p(0.0, "N s", 0.0, 1e6, "surge: eta_u(0) >= 0")
     eta0_r: float = _p(0.0, "N m s", 0.0, 1e6, "yaw: eta_r(0) >= 0")
     abs_u: float = _p(0.05, "N", 0.0, 1e5, "surge: absolute threshold added to h2|omega| (bounds inter-event "
@@ -199,11 +196,11 @@ class LosPidParams:
     """Baseline autopilot: line-of-sight guidance to a look-ahead point on the reference
     trajectory, PID on surge speed and heading (what an off-the-shelf autopilot flies)."""
 
-    lookahead: float = _p(2.5, "m", 0.0, 1000.0, "LOS look-ahead distance Delta, about 2 boat lengths "
-                          "(CyberShip II L = 1.255 m)", lo_open=True)
+    lookahead: float = _p(2.5, "m", 1e-3, 1000.0, "LOS look-ahead distance Delta, about 2 boat lengths "
+                          "(CyberShip II L = 1.255 m)")
     k_along: float = _p(0.2, "1/s", 0.0, 100.0, "speed command u_d = |p_r'| - k_along * along-track error "
                         "(trajectory tracking, not only path following)")
-    u_d_max: float = _p(1.0, "m/s", 0.0, 20.0, "upper clamp of the commanded speed", lo_open=True)
+    u_d_max: float = _p(1.0, "m/s", 1e-3, 20.0, "upper clamp of the commanded speed")
     kp_u: float = _p(10.0, "N s/m", 0.0, 1e5, "surge PID: proportional gain (closed-loop time constant "
                      "about m_u/(kp_u + d11) = 2.2 s)")
     ki_u: float = _p(2.0, "N/m", 0.0, 1e5, "surge PID: integral gain")
@@ -215,8 +212,7 @@ class LosPidParams:
     kd_psi: float = _p(2.0, "N m s/rad", 0.0, 1e5, "heading PID: derivative gain on (psi_d' - r) (damping "
                        "about 0.8 with N_r)")
     i_max_psi: float = _p(1.0, "N m", 0.0, 1e5, "heading PID: clamp of the integral term (anti-windup)")
-    tf_los: float = _p(0.2, "s", 0.0, 10.0, "time constant of the angle command filter giving psi_d'",
-                       lo_open=True)
+    tf_los: float = _p(0.2, "s", 1e-4, 10.0, "time constant of the angle command filter giving psi_d'")
 
     def __post_init__(self):
         _validate(self)

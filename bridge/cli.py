@@ -10,7 +10,6 @@ Exit status: 0 on success, 2 on bad input (scenario, option, port), 1 on a faile
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -79,8 +78,9 @@ def cmd_run(args) -> int:
     figs = draw(runs, out / "figures")
     print(f"scenario {sc.name}, controller {args.controller}, transport {args.transport}"
           + (f" ({args.clock})" if args.transport == "mavlink" else ""))
-    print(f"  rms position error {m['rms_position_error_m']:.4f} m after {sc.settle_time:g} s, "
-          f"max {m['max_position_error_m']:.4f} m; set-points {m['setpoint_messages']} of {m['steps']} steps")
+    print(f"  rms position error {_fmt(m['rms_position_error_m'])} m after {sc.settle_time:g} s, "
+          f"max {_fmt(m['max_position_error_m'])} m; final {_fmt(m['final_position_error_m'])} m; "
+          f"set-points {m['setpoint_messages']} of {m['steps']} steps")
     print(f"  metrics:  {out / 'metrics.json'}")
     print(f"  series:   {out / 'timeseries.csv'}")
     print(f"  figures:  {out / 'figures'} ({len(figs)} PNG)")

@@ -58,8 +58,8 @@ def position_error(result: RunResult) -> np.ndarray:
 
 
 def _inter_event(t: np.ndarray, fired: np.ndarray) -> np.ndarray:
-    times = t[fired > 0.5]
-    return np.diff(times) if len(times) > 1 else np.empty(0)
+    times = np.round(t[fired > 0.5] * 1e6)  # the wire's clock is integer microseconds
+    return np.diff(times) * 1e-6 if len(times) > 1 else np.empty(0)
 
 
 def _tau_bound_share(tau: np.ndarray, bounds: tuple[float, float]) -> np.ndarray:

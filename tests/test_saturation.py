@@ -65,8 +65,9 @@ def test_scalar_and_array_agree(values, tp, tm):
     arr = saturate(np.array(values), tp, tm)
     assert isinstance(arr, np.ndarray) and arr.shape == (len(values),)
     scalar = np.array([saturate(v, tp, tm) for v in values])
-    # math.erf and scipy.special.erf differ by up to 3 ulp (measured over 2e6 points)
-    np.testing.assert_allclose(arr, scalar, rtol=1e-15, atol=0.0)
+    # math.erf and scipy.special.erf differ by up to 3 ulp (measured over 2e6 points);
+    # atol covers subnormal intermediate results near phi = 0
+    np.testing.assert_allclose(arr, scalar, rtol=1e-15, atol=1e-300)
 
 
 def test_scalar_path_returns_float():

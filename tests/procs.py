@@ -1,0 +1,82 @@
+"""Start project processes for tests and stop each by its pid; read their output by lines, on events."""
+from __future__ import annotations
+
+import os
+import queue
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+
+class Proc:
+    """A child process whose stdout and stderr lines are collected by threads, so a test
+    can wait for a given line (an event) instead of sleeping."""
+
+    def __init__(self, module: str, *args: str, cwd=None):
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        self.p = subprocess.Popen([sys.executable, "-m", module, *args], stdout=subprocess.PIPE,
+                                  stderr=subprocess.PIPE, text=True, env=env, cwd=cwd)
+        self.pid = self.p.pid
+        self.lines: queue.Queue[tuple[str, str]] = queue.Queue()
+        self.seen: list[tuple[str, str]] = []
+        for name, stream in (("out", self.p.stdout), ("err", self.p.stderr)):
+            threading.Thread(target=self._pump, args=(name, stream), daemon=True).start()
+
+    def _pump(self, name, stream):
+        for line in stream:
+            self.lines.put((name, line.rstrip("\n")))
+        self.lines.put((name, None))
+
+    def wait_for(self, text: str, timeout: float = 30.0) -> str:
+        """Block until a line containing `text` appears on stdout or stderr; return it."""
+        for _, line in self.seen:
+            if line and text in line:
+                return line
+        deadline = time.monotonic() + timeout
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise TimeoutError(f"no line with {text!r} from pid {self.pid} in {timeout} s; seen: {self.seen[-10:]}")
+            try:
+                name, line = self.lines.get(timeout=left)
+            except queue.Empty:
+                continue
+            self.seen.append((name, line))
+            if line is not None and text in line:
+                return line
+
+    def kill9(self) -> None:
+        if self.p.poll() is None:
+            os.kill(self.pid, signal.SIGKILL)
+        self.p.wait()
+
+    def stop(self, timeout: float = 10.0) -> int:
+        if self.p.poll() is None:
+            os.kill(self.pid, signal.SIGTERM)
+            try:
+                self.p.wait(timeout)
+            except subprocess.TimeoutExpired:
+                os.kill(self.pid, signal.SIGKILL)
+                self.p.wait()
+        return self.p.returncode
+
+
+class Procs:
+    """Context manager: every Proc started through it is stopped at exit, by pid."""
+
+    def __init__(self):
+        self.all: list[Proc] = []
+
+    def start(self, module: str, *args: str, **kw) -> Proc:
+        p = Proc(module, *args, **kw)
+        self.all.append(p)
+        return p
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        for p in reversed(self.all):
+            p.stop()
