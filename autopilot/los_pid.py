@@ -66,6 +66,7 @@ class LosPid:
         self._lim_r = _CLIP * max(-self.bounds_r[0], self.bounds_r[1])
         self.filter_psi = CommandFilter(p.tf_los, angle=True)
         self.filter_eu = CommandFilter(p.tf_los)
+        self.filter_beta = CommandFilter(p.tf_beta, angle=True)
         self.i_u = 0.0
         self.i_psi = 0.0
         self._chi: float | None = None
@@ -131,10 +132,12 @@ class LosPid:
 
         # heading PID on the filtered LOS heading
         psi_d, psi_dd = self.filter_psi.update(psi_los, dt)
-        # course over ground (what a GNSS autopilot steers on); heading when nearly stopped
+        # crab-angle compensation: steer the heading psi_d* - beta_f so that the course over
+        # ground psi + beta follows psi_d*; beta = atan2(v, u) low-pass filtered (tf_beta)
         v = min(max(v, -_VEL_LIM), _VEL_LIM)
-        course = psi + math.atan2(v, u) if u * u + v * v > _COG_MIN_SPEED2 and u > 0.0 else psi
-        e_psi = wrap_angle(psi_d - course)
+        beta = math.atan2(v, u) if u * u + v * v > _COG_MIN_SPEED2 and u > 0.0 else 0.0
+        beta_f, _ = self.filter_beta.update(beta, dt)
+        e_psi = wrap_angle(psi_d - beta_f - psi)
         self.i_psi = min(max(self.i_psi + p.ki_psi * e_psi * dt, -p.i_max_psi), p.i_max_psi)
         phi_r = p.kp_psi * e_psi + self.i_psi + p.kd_psi * (psi_dd - r)
 

@@ -213,6 +213,8 @@ class LosPidParams:
                        "about 0.8 with N_r)")
     i_max_psi: float = _p(1.0, "N m", 0.0, 1e5, "heading PID: clamp of the integral term (anti-windup)")
     tf_los: float = _p(0.2, "s", 1e-4, 10.0, "time constant of the angle command filter giving psi_d'")
+    tf_beta: float = _p(2.0, "s", 1e-4, 100.0, "low-pass time constant of the measured crab angle atan2(v, u) "
+                        "subtracted from the LOS heading (course compensation)")
 
     def __post_init__(self):
         _validate(self)
