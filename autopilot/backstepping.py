@@ -15,6 +15,13 @@ One call of ``compute(t, state, dt, held)`` is one control sample:
    ``phi_u = m_u[-k21 u_e - k22 u_e/sqrt(u_e^2+zeta^2) - W_u.S_u + u*' - tanh(u_e/w_u) dhat_u]``
    ``phi_r = m_r[-k41 r_e - k42 r_e/sqrt(r_e^2+zeta^2) - W_r.S_r + r*' - psi_e - tanh(r_e/w_r) dhat_r]``
 
+Two options, off by default (the printed law): ``gains.sway_form = 1`` evaluates the sway
+term of eq. (12) at psi* instead of psi and solves it exactly (``a0 = -k11 z_e - ... + p_r'``,
+``u* = sqrt(|a0|^2 - v^2)``, ``psi* = atan2(a0) - atan2(v, u*)``; identical to the printed
+form when psi = psi*). The printed ``-v g_v(psi)`` makes psi* rotate with psi when |v| is
+comparable to |alpha|, a positive feedback that spins the boat up under high yaw
+authority (measured: r up to 2.8 rad/s in a transient). ``gains.r_star_max`` clamps r*.
+
 In the DSC manner the *filtered* virtual controls are the ones the next stage tracks
 (``psi_e`` uses the filtered psi*, ``u_e``/``r_e`` the filtered u*/r*), so the
 derivatives fed forward are exactly those of the signals tracked.
@@ -115,6 +122,12 @@ class Signals(dict):
 class BacksteppingController:
     """eq. (9)-(19); see the module docstring. ``compute(t, state, dt, held) -> (phi_u, phi_r)``."""
 
+    __slots__ = ("gains", "reference", "saturation_aware", "bounds_u", "bounds_r", "network", "command_net",
+                 "W_u", "W_r", "dhat_u", "dhat_r", "filter_u", "filter_psi", "filter_r", "faults", "samples",
+                 "output", "_psi_c", "_sig", "_lim_u", "_lim_r", "_pos_u", "_neg_u", "_pos_r", "_neg_r",
+                 "_d2", "_dp2", "_z2", "_gl_wu", "_gl_wr", "_r_max", "_crab", "_dt_d", "_Edu", "_Edr", "_k",
+                 "_held_key", "_Sp")
+
     def __init__(self, gains: BacksteppingGains | None, rbf: RbfParams | RBFNetwork | None,
                  reference: Callable[[float], Sequence[float]], saturation_aware: bool = True,
                  bounds_u=(-100.0, 200.0), bounds_r=(-10.0, 20.0)):
@@ -151,6 +164,8 @@ class BacksteppingController:
         self._z2 = g.zeta * g.zeta
         self._gl_wu = g.gamma_wu * g.lambda_wu
         self._gl_wr = g.gamma_wr * g.lambda_wr
+        self._r_max = g.r_star_max
+        self._crab = g.sway_form == 1
         self._dt_d = -1.0
         self._Edu = self._Edr = 1.0
         self._k = (g.k11, g.k12, g.k21, g.k22, g.k31, g.k32, g.k41, g.k42, g.m_u, g.m_r,
@@ -199,22 +214,42 @@ class BacksteppingController:
 
         # --- guidance, eq. (12)-(13)
         c = k11 + k12 / _sqrt(xe * xe + ye * ye + self._d2)
-        ax = xdr - c * xe + v * _sin(psi)      # - v g_v(psi) = (v sin psi, -v cos psi)
-        ay = ydr - c * ye - v * _cos(psi)
-        u_c = _sqrt(ax * ax + ay * ay)
-        if u_c > alpha_eps:
-            psi_c = _atan2(ay, ax)
-            self._psi_c = psi_c
+        if self._crab:
+            # sway term evaluated at psi* instead of psi: alpha + v g_v(psi*) = a0, solved
+            # exactly: u* = sqrt(|a0|^2 - v^2), psi* = atan2(a0) - atan2(v, u*)
+            ax = xdr - c * xe
+            ay = ydr - c * ye
+            a2 = ax * ax + ay * ay
+            if a2 > alpha_eps * alpha_eps:
+                u2 = a2 - v * v
+                u_c = _sqrt(u2) if u2 > 0.0 else 0.0
+                psi_c = _atan2(ay, ax) - _atan2(v, u_c)
+                self._psi_c = psi_c
+            else:
+                u_c = 0.0
+                psi_c = self._psi_c
+                if psi_c is None:
+                    psi_c = psi
         else:
-            psi_c = self._psi_c
-            if psi_c is None:
-                psi_c = psi
+            ax = xdr - c * xe + v * _sin(psi)      # - v g_v(psi) = (v sin psi, -v cos psi)
+            ay = ydr - c * ye - v * _cos(psi)
+            u_c = _sqrt(ax * ax + ay * ay)
+            if u_c > alpha_eps:
+                psi_c = _atan2(ay, ax)
+                self._psi_c = psi_c
+            else:
+                psi_c = self._psi_c
+                if psi_c is None:
+                    psi_c = psi
         u_s, u_sd = self.filter_u.update(u_c, dt)
         psi_s, psi_sd = self.filter_psi.update(psi_c, dt)
         pe = psi - psi_s
         if not -_PI < pe <= _PI:
             pe = wrap_angle(pe)
         r_c = -k31 * pe - k32 * pe / _sqrt(pe * pe + self._dp2) + psi_sd
+        rmax = self._r_max
+        if not -rmax <= r_c <= rmax:
+            r_c = rmax if r_c > 0.0 else -rmax
         r_s, r_sd = self.filter_r.update(r_c, dt)
 
         # --- velocity errors, eq. (14)

@@ -43,8 +43,9 @@ class AutopilotProcess:
             now = time.monotonic()
             if data is not None:
                 before = node.telemetry_received
-                for reply in node.handle(data):
-                    link.send(reply)
+                replies = node.handle(data)
+                if replies:
+                    link.send(b"".join(replies))  # set-point and acknowledgement in one datagram
                 if node.telemetry_received > before:
                     self.last_telemetry = now
                     if self.failsafe:

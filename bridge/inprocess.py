@@ -21,8 +21,9 @@ def run(scenario: Scenario, controller: str, progress: Callable[[float], None] |
     t0 = time.perf_counter()
     for k in range(samples):
         plant_end.send(plant.telemetry())
-        for reply in autopilot.handle(autopilot_end.recv()):
-            autopilot_end.send(reply)
+        replies = autopilot.handle(autopilot_end.recv())
+        if replies:
+            autopilot_end.send(b"".join(replies))
         while (datagram := plant_end.recv()) is not None:
             plant.handle(datagram)
         plant.advance()

@@ -2,8 +2,9 @@
 
 `UdpLink` is a real UDP socket on 127.0.0.1; `MemoryLink` is the in-process channel
 that carries the same encoded frames between two objects. Both count, per direction
-and per kind of message (read from the MAVLink 2 header), datagrams and bytes, and can
-copy every datagram to a `.tlog`.
+and per kind of message (read from the MAVLink 2 header), frames and bytes (a datagram may
+carry several frames: a set-point and its step acknowledgement travel together), and
+can copy every frame to a `.tlog`.
 """
 from __future__ import annotations
 
@@ -20,32 +21,46 @@ LOOPBACK = "127.0.0.1"
 KINDS = {MSG_ODOMETRY: "telemetry", MSG_SETPOINT: "setpoint", MSG_STEP_ACK: "ack", MSG_HEARTBEAT: "heartbeat"}
 
 
-def kind_of(datagram: bytes) -> str:
-    if len(datagram) >= 10 and datagram[0] == 0xFD:
-        return KINDS.get(datagram[7] | datagram[8] << 8 | datagram[9] << 16, "other")
-    return "other"
+def frames_of(datagram: bytes):
+    """(kind, length) of each MAVLink 2 frame in a datagram, by walking the headers;
+    whatever does not parse as a frame counts as one `other` piece."""
+    i, n = 0, len(datagram)
+    while i < n:
+        if datagram[i] != 0xFD or n - i < 12:
+            yield "other", n - i
+            return
+        length = 12 + datagram[i + 1] + (13 if datagram[i + 2] & 1 else 0)
+        msgid = datagram[i + 7] | datagram[i + 8] << 8 | datagram[i + 9] << 16
+        yield KINDS.get(msgid, "other"), min(length, n - i)
+        i += length
 
 
 class LinkCounters:
+    """Frames and bytes per kind of message, sent and received."""
+
     def __init__(self):
         self.tx: Counter[str] = Counter()
         self.tx_bytes: Counter[str] = Counter()
         self.rx: Counter[str] = Counter()
         self.rx_bytes: Counter[str] = Counter()
+        self.tx_datagrams = 0
+        self.rx_datagrams = 0
 
     def sent(self, datagram: bytes) -> None:
-        k = kind_of(datagram)
-        self.tx[k] += 1
-        self.tx_bytes[k] += len(datagram)
+        self.tx_datagrams += 1
+        for kind, length in frames_of(datagram):
+            self.tx[kind] += 1
+            self.tx_bytes[kind] += length
 
     def received(self, datagram: bytes) -> None:
-        k = kind_of(datagram)
-        self.rx[k] += 1
-        self.rx_bytes[k] += len(datagram)
+        self.rx_datagrams += 1
+        for kind, length in frames_of(datagram):
+            self.rx[kind] += 1
+            self.rx_bytes[kind] += length
 
     def as_dict(self) -> dict:
-        return {"tx": dict(self.tx), "tx_bytes": dict(self.tx_bytes),
-                "rx": dict(self.rx), "rx_bytes": dict(self.rx_bytes)}
+        return {"tx": dict(self.tx), "tx_bytes": dict(self.tx_bytes), "tx_datagrams": self.tx_datagrams,
+                "rx": dict(self.rx), "rx_bytes": dict(self.rx_bytes), "rx_datagrams": self.rx_datagrams}
 
 
 class Tlog:
@@ -56,7 +71,11 @@ class Tlog:
         self._pack = struct.Struct(">Q").pack
 
     def write(self, datagram: bytes) -> None:
-        self._fh.write(self._pack(int(time.time() * 1e6)) + datagram)
+        stamp = self._pack(int(time.time() * 1e6))
+        i = 0
+        for _, length in frames_of(datagram):  # one record per frame, as mavlogdump expects
+            self._fh.write(stamp + datagram[i:i + length])
+            i += length
 
     def close(self) -> None:
         self._fh.close()
@@ -74,6 +93,7 @@ class UdpLink:
             self.sock.close()
             raise OSError(exc.errno, f"cannot bind UDP {LOOPBACK}:{port}: {exc.strerror} (port in use?)") from None
         self.sock.setblocking(False)
+        self._timeout = 0.0
         self.port = self.sock.getsockname()[1]
         self.peer = (LOOPBACK, peer_port) if peer_port else None
         self.counters = LinkCounters()
@@ -92,19 +112,12 @@ class UdpLink:
 
     def recv(self, timeout: float) -> bytes | None:
         """One datagram, waiting at most `timeout` seconds (0: poll)."""
+        if timeout != self._timeout:
+            self.sock.settimeout(timeout if timeout > 0 else 0.0)
+            self._timeout = timeout
         try:
             data = self.sock.recv(65535)
-        except (BlockingIOError, InterruptedError):
-            if timeout <= 0:
-                return None
-            ready, _, _ = select.select([self.sock], [], [], timeout)
-            if not ready:
-                return None
-            try:
-                data = self.sock.recv(65535)
-            except (BlockingIOError, ConnectionRefusedError, InterruptedError):
-                return None
-        except ConnectionRefusedError:
+        except (BlockingIOError, TimeoutError, ConnectionRefusedError, InterruptedError):
             return None
         self.counters.received(data)
         if self.tlog:

@@ -122,9 +122,12 @@ def _coefficients(doc: dict, file, base: str) -> Coefficients:
     fields = [Field(n, float, getattr(coeffs, n), min=0.0 if n in _OVERRIDE_POSITIVE else -1e6,
                     min_exclusive=n in _OVERRIDE_POSITIVE, max=1e6) for n in names]
     values = read_table(overrides, fields, file, "plant.overrides")
-    if overrides:
+    if not overrides:
+        return coeffs
+    try:
         return dataclasses.replace(coeffs, name=f"{coeffs.name} (overridden: {', '.join(sorted(overrides))})", **values)
-    return coeffs
+    except ValueError as exc:  # a rule across coefficients (e.g. symmetric added mass)
+        raise ConfigError(file, "plant.overrides", str(exc)) from None
 
 
 def _reference(table: Any, file) -> dict[str, Any]:

@@ -12,7 +12,6 @@ Its slope at phi = 0 is 1 from both sides and |tau| < |tau_M| for every real phi
 import math
 
 import numpy as np
-from scipy.special import erf as _erf_array
 
 _HALF_SQRT_PI = 0.5 * math.sqrt(math.pi)
 
@@ -46,6 +45,8 @@ def saturate(phi, tau_plus, tau_minus):
             raise ValueError("saturate: phi is NaN")
         tau_m = tau_plus if phi >= 0.0 else tau_minus
         return tau_m * math.erf(_HALF_SQRT_PI / tau_m * phi)
+    from scipy.special import erf as _erf_array  # imported here: the plant's hot path needs only math
+
     phi = np.asarray(phi, dtype=float)
     tau_m = np.where(phi >= 0.0, tau_plus, tau_minus)
     return tau_m * _erf_array(_HALF_SQRT_PI / tau_m * phi)
