@@ -75,6 +75,7 @@ _VEL_LIM = 1e3   # m/s, rad/s
 _PSI_LIM = 1e6   # rad (beyond: still finite, wrapped on the slow path)
 
 _sqrt = math.sqrt
+_hypot = math.hypot
 _atan2 = math.atan2
 _sin = math.sin
 _cos = math.cos
@@ -180,8 +181,8 @@ class BacksteppingController:
         s = Signals(zip(SIGNAL_NAMES, self._sig))
         s["dhat_u"] = self.dhat_u
         s["dhat_r"] = self.dhat_r
-        s["W_u_norm"] = math.sqrt(sum(map(mul, self.W_u, self.W_u)))
-        s["W_r_norm"] = math.sqrt(sum(map(mul, self.W_r, self.W_r)))
+        s["W_u_norm"] = _hypot(*self.W_u)
+        s["W_r_norm"] = _hypot(*self.W_r)
         return s
 
     # ------------------------------------------------------------------ control
@@ -223,7 +224,7 @@ class BacksteppingController:
             if a2 > alpha_eps * alpha_eps:
                 u2 = a2 - v * v
                 u_c = _sqrt(u2) if u2 > 0.0 else 0.0
-                psi_c = _atan2(ay, ax) - _atan2(v, u_c)
+                psi_c = wrap_angle(_atan2(ay, ax) - _atan2(v, u_c))
                 self._psi_c = psi_c
             else:
                 u_c = 0.0

@@ -15,13 +15,19 @@ compared with the backstepping law on the same reference:
 * surge PID: ``phi_u = kp_u e_u + I_u + kd_u e_u'`` with ``e_u = u_d - u``,
   ``I_u = clamp(I_u + ki_u e_u dt, +-i_max_u)`` (clamped integrator = anti-windup), ``e_u'``
   from a command filter (only used when kd_u > 0);
-* course PID: ``psi_d`` goes through an angle command filter (time constant ``tf_los``)
-  giving ``psi_d*`` and ``psi_d*'``; the loop closes on the course over ground
-  ``chi_b = psi + atan2(v, u)`` (heading when slower than 5 cm/s or backing), as a GNSS
-  autopilot does: CyberShip II side-slips by about 0.3 rad in a 5 m circle, and a
-  heading loop would leave a 0.8 m cross-track offset (measured);
-  ``e_psi = wrap(psi_d* - chi_b)``, ``phi_r = kp_psi e_psi + I_psi + kd_psi (psi_d*' - r)``,
-  ``I_psi`` clamped to +-i_max_psi.
+* heading PID with crab-angle compensation: ``psi_d`` goes through an angle command
+  filter (time constant ``tf_los``) giving ``psi_d*`` and ``psi_d*'``; the heading set-point
+  is ``psi_d* - beta_f`` where ``beta_f`` is the measured crab angle ``atan2(v, u)`` low-pass
+  filtered with ``tf_beta`` (0 when slower than 5 cm/s or backing), so that the course over
+  ground follows the LOS course, as a GNSS autopilot does. CyberShip II side-slips by about
+  0.3 rad in a 5 m circle: without the compensation a heading loop leaves a 0.8 m
+  cross-track offset, and closing the loop directly on the unfiltered course oscillates
+  (both measured). ``e_psi = wrap(psi_d* - beta_f - psi)``,
+  ``phi_r = kp_psi e_psi + I_psi + kd_psi (psi_d*' - r)``, ``I_psi`` clamped to +-i_max_psi.
+
+The look-ahead point is ``Delta`` ahead of the reference point on the reference's tangent
+(Fossen's LOS applied to the moving point); on a straight reference it lies on the
+trajectory itself.
 
 No model knowledge (no masses, no damping, no bounds) except the numerical output clip
 ``+-5 max(|tau-|, |tau+|)`` shared with the backstepping law. Integration: explicit
@@ -45,7 +51,7 @@ _VEL_LIM = 1e3
 _COG_MIN_SPEED2 = 0.05 ** 2  # (m/s)^2: below 5 cm/s (or when backing) steer on heading
 
 LOS_SIGNAL_NAMES = ("x_r", "y_r", "x_e", "y_e", "psi_star", "psi_e", "u_star", "r_star", "u_e", "r_e",
-                    "along_track", "cross_track", "psi_los")
+                    "along_track", "cross_track", "psi_los", "crab")
 
 
 class LosPid:
@@ -148,5 +154,6 @@ class LosPid:
             return self.output
         out = (phi_u, phi_r)
         self.output = out
-        self._sig = (xr, yr, dx, dy, psi_d, -e_psi, u_d, psi_dd, -e_u, r - psi_dd, along, cross, psi_los)
+        self._sig = (xr, yr, dx, dy, wrap_angle(psi_d - beta_f), -e_psi, u_d, psi_dd, -e_u, r - psi_dd, along,
+                     cross, psi_los, beta_f)
         return out

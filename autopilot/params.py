@@ -93,8 +93,8 @@ class BacksteppingGains:
     # --- command filters (derivatives u*', psi*', r*') ------------------------------------
     tf_u: float = _p(0.1, "s", 1e-4, 10.0, "time constant of the command filter giving u* and u*'")
     tf_psi: float = _p(0.1, "s", 1e-4, 10.0, "time constant of the (angle) command filter giving psi* and "
-                       "psi*'")
-    tf_r: float = _p(0.1, "s", 1e-4, 10.0, "time constant of the command filter giving r* and r*'")
+                       "psi*'; 0.1 s measured good, 0.05 s and 0.3 s lost a 5 m circle (docs/paper-mapping.md)")
+    tf_r: float = _p(0.1, "s", 1e-4, 10.0, "time constant of the command filter giving r* and r*' (see tf_psi)")
     # --- nominal model and numerical guards -----------------------------------------------
     m_u: float = _p(25.8, "kg", 1e-3, 1e5, "eq. (17): surge mass the controller uses (CyberShip II "
                     "m - X_udot = 25.8)")

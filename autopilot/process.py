@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import resource
 import signal
 import sys
 import time
@@ -70,6 +72,7 @@ class AutopilotProcess:
         out.mkdir(parents=True, exist_ok=True)
         self.node.log.save(out / "autopilot.npz")
         info = {"autopilot": self.node.counts(), "link": self.link.counters.as_dict(),
+                "peak_rss_kib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
                 "failsafe_entries": self.failsafe_entries, "failsafe": self.failsafe}
         (out / "autopilot.json").write_text(json.dumps(info, indent=2))
 
@@ -83,6 +86,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--port", type=int, default=0, help="UDP port to bind on 127.0.0.1 (0: any)")
     p.add_argument("--plant-port", type=int, required=True, help="the plant's UDP port on 127.0.0.1")
     p.add_argument("--out", required=True, help="directory for the records")
+    p.add_argument("--cpu", type=int, help="pin this process to one CPU (benchmarks say when they do)")
     p.add_argument("--telemetry-timeout", type=float, help="override link.telemetry_timeout (s)")
     return p
 
@@ -104,6 +108,8 @@ def main(argv: list[str] | None = None) -> int:
     node = AutopilotNode(sc, args.controller, lockstep=args.clock == "lockstep")
     proc = AutopilotProcess(node, link, args.telemetry_timeout or sc.link.telemetry_timeout,
                             1.0 / sc.link.heartbeat_rate)
+    if args.cpu is not None:
+        os.sched_setaffinity(0, {args.cpu})
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
     signal.signal(signal.SIGINT, lambda *_: sys.exit(0))
     print(f"READY {link.port}", flush=True)

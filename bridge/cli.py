@@ -17,31 +17,13 @@ from autopilot.variants import VARIANTS
 from bridge import scenario as scenarios
 from bridge.config import ConfigError
 from bridge.figures import draw
+from bridge.progress import Progress
 from bridge.results import RunResult, write_csv, write_metrics
 
 COMPARISON = "no-sat-comp"
 TABLE_KEYS = ("rms_position_error_m", "max_position_error_m", "final_position_error_m", "rms_heading_error_rad",
               "events_u", "events_r", "setpoint_messages", "setpoint_share", "min_inter_event_s",
               "mean_inter_event_s", "max_abs_tau_u_N", "max_abs_tau_r_Nm", "saturated_fraction", "steps_per_s")
-
-
-class Progress:
-    """A one-line progress display on stderr (silent when stderr is not a terminal, except at the end)."""
-
-    def __init__(self, label: str):
-        self.label = label
-        self.tty = sys.stderr.isatty()
-
-    def __call__(self, fraction: float) -> None:
-        if self.tty:
-            bar = "#" * int(30 * fraction)
-            sys.stderr.write(f"\r{self.label:<28} [{bar:<30}] {100 * fraction:5.1f}%")
-            sys.stderr.flush()
-
-    def done(self, note: str = "") -> None:
-        if self.tty:
-            sys.stderr.write("\r" + " " * 70 + "\r")
-        sys.stderr.write(f"{self.label:<28} done {note}\n")
 
 
 def execute(sc, controller: str, transport: str, clock: str, out: Path | None = None) -> RunResult:

@@ -78,19 +78,21 @@ def process_args(sc: Scenario) -> list[str]:
 
 
 def run(sc: Scenario, controller: str, clock: str, out: Path,
-        progress: Callable[[float], None] | None = None) -> RunResult:
+        progress: Callable[[float], None] | None = None, cpus: tuple[int, int] | None = None) -> RunResult:
+    """Run `sc` with plant and autopilot as processes; `cpus` pins (plant, autopilot) to CPUs."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     rec = out / "records"
     plant_port, autopilot_port = free_udp_ports(2)
     with Children() as kids:
         ap = kids.start(["autopilot.process", *process_args(sc), "--controller", controller, "--clock", clock,
-                         "--port", str(autopilot_port), "--plant-port", str(plant_port), "--out", str(rec)])
+                         "--port", str(autopilot_port), "--plant-port", str(plant_port), "--out", str(rec),
+                         *(("--cpu", str(cpus[1])) if cpus else ())])
         wait_ready(ap, "msv-autopilot")
         t0 = time.perf_counter()
         plant = kids.start(["plant_sim.process", *process_args(sc), "--clock", clock, "--port", str(plant_port),
                             "--autopilot-port", str(autopilot_port), "--out", str(rec),
-                            "--tlog", str(out / "hil.tlog")])
+                            "--tlog", str(out / "hil.tlog"), *(("--cpu", str(cpus[0])) if cpus else ())])
         wait_ready(plant, "msv-plant")
         for line in plant.stdout:
             if line.startswith("PROGRESS") and progress is not None:
@@ -109,6 +111,8 @@ def run(sc: Scenario, controller: str, clock: str, out: Path,
     counts = {"plant": plant_info["plant"], "autopilot": ap_info["autopilot"],
               "link_plant_end": plant_info["link"], "link_autopilot_end": ap_info["link"],
               "watchdog_trips": plant_info["watchdog_trips"], "failsafe_entries": ap_info["failsafe_entries"],
-              "overruns": plant_info["overruns"], "resends": plant_info["resends"]}
+              "overruns": plant_info["overruns"], "resends": plant_info["resends"],
+              "peak_rss_kib": {"plant": plant_info["peak_rss_kib"], "autopilot": ap_info["peak_rss_kib"]},
+              "launch_wall_time_s": wall}
     return RunResult(sc, controller, "mavlink", clock, load(rec / "plant.npz"), load(rec / "plant_setpoints.npz"),
-                     load(rec / "autopilot.npz"), counts, wall_time_s=wall, latency_us=latency)
+                     load(rec / "autopilot.npz"), counts, wall_time_s=plant_info["loop_seconds"], latency_us=latency)

@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import resource
 import signal
 import sys
 import time
@@ -50,6 +52,7 @@ class PlantProcess:
         self.overruns = 0  # realtime: steps started late by more than one period
         self.resends = 0
         self.next_heartbeat = 0.0
+        self.loop_seconds = float("nan")  # wall time of the simulation loop, without process start-up
 
     # -- shared -------------------------------------------------------------------
     def _send_telemetry(self) -> int:
@@ -144,7 +147,9 @@ class PlantProcess:
         self.node.setpoints.save(out / "plant_setpoints.npz")
         np.save(out / "latency_ns.npy", np.asarray(self.latency_ns, dtype=np.int64))
         info = {"plant": self.node.counts(), "link": self.link.counters.as_dict(),
-                "watchdog_trips": self.watchdog_trips, "overruns": self.overruns, "resends": self.resends}
+                "peak_rss_kib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
+                "watchdog_trips": self.watchdog_trips, "overruns": self.overruns, "resends": self.resends,
+                "loop_seconds": self.loop_seconds}
         (out / "plant.json").write_text(json.dumps(info, indent=2))
 
 
@@ -156,6 +161,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--port", type=int, default=0, help="UDP port to bind on 127.0.0.1 (0: any)")
     p.add_argument("--autopilot-port", type=int, required=True, help="the autopilot's UDP port on 127.0.0.1")
     p.add_argument("--out", required=True, help="directory for the records")
+    p.add_argument("--cpu", type=int, help="pin this process to one CPU (benchmarks say when they do)")
     p.add_argument("--tlog", help="write every datagram of the link to this .tlog")
     p.add_argument("--watchdog-timeout", type=float, help="override link.watchdog_timeout (s)")
     return p
@@ -175,12 +181,16 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as exc:
         print(f"msv-plant: {exc}", file=sys.stderr)
         return 2
+    if args.cpu is not None:
+        os.sched_setaffinity(0, {args.cpu})
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
     proc = PlantProcess(PlantNode(sc), link, sc.samples, sc.sensor_period,
                         args.watchdog_timeout or sc.link.watchdog_timeout, 1.0 / sc.link.heartbeat_rate)
     print(f"READY {link.port}", flush=True)
     try:
+        t0 = time.perf_counter()
         proc.lockstep() if args.clock == "lockstep" else proc.realtime()
+        proc.loop_seconds = time.perf_counter() - t0
         print("DONE", flush=True)
     finally:
         proc.save(Path(args.out))

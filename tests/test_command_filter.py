@@ -39,7 +39,8 @@ def test_sine_derivative_within_stated_bound(T, w, A, dt_ratio, phase):
         if t > 15 * T + 2 * math.pi / w:
             worst_late = max(worst_late, err)
     steady = A * w * (w * T) / math.sqrt(1 + (w * T) ** 2)  # continuous-time error amplitude
-    assert worst_late >= 0.9 * steady
+    if w * dt <= 0.3:   # well sampled: the samples see the peak of the error
+        assert worst_late >= 0.9 * steady
 
 
 def test_stated_bound_is_about_T_times_second_derivative():

@@ -357,3 +357,51 @@ def test_autopilot_never_imports_plant_sim():
     # the checker itself catches the forms it claims to
     probe = ast.parse("import plant_sim.model\nfrom plant_sim import x\nimportlib.import_module('plant_sim.a')")
     assert len(_imports_plant_sim(probe)) == 3
+
+
+def test_step_cost_plain_floats():
+    """One paper-variant step is ~13 us here; a loose bound (shared machines are noisy) that
+    still catches numpy or an O(n^2) slip on the hot path."""
+    import timeit
+
+    ap = make_autopilot("paper", Circle(5.0, 0.3))
+    k = [0]
+
+    def one():
+        i = k[0]
+        k[0] = i + 1
+        ap.step(i * 0.01, (0.1 + 1e-4 * i, 5.0, 1.5 + 1e-4 * i, 0.3, 0.01, 0.06))
+
+    for _ in range(500):
+        one()
+    n = 5000
+    per_step = min(timeit.repeat(one, number=n, repeat=3)) / n
+    assert per_step < 60e-6
+
+
+@settings(max_examples=100, deadline=None)
+@given(xe=st.floats(-5.0, 5.0), ye=st.floats(-5.0, 5.0), v=st.floats(-0.2, 0.2), u=st.floats(0.0, 1.0))
+def test_sway_form_1_agrees_with_printed_form_at_psi_star(xe, ye, v, u):
+    """Option sway_form = 1 evaluates -v g_v at psi* and solves exactly; where psi = psi* the
+    printed form gives the same psi* and u*."""
+    ref = StraightLine((0.0, 0.0), 0.3, 0.3)
+    crab = _controller(reference=ref, gains=BacksteppingGains(sway_form=1))
+    crab.compute(0.0, (xe, ye, 0.0, u, v, 0.0), 0.0, (0.0, 0.0))
+    sig = crab.signals
+    if sig["u_star_c"] < 1e-3:
+        return
+    psi_star = sig["psi_star_c"]
+    printed = _controller(reference=ref)
+    printed.compute(0.0, (xe, ye, psi_star, u, v, 0.0), 0.0, (0.0, 0.0))
+    assert printed.signals["psi_star_c"] == pytest.approx(psi_star, abs=1e-9)
+    assert printed.signals["u_star_c"] == pytest.approx(sig["u_star_c"], rel=1e-9)
+
+
+def test_r_star_max_clamps_desired_yaw_rate():
+    ref = StraightLine((0.0, 0.0), 0.0, 0.3)
+    ctrl = _controller(reference=ref, gains=BacksteppingGains(r_star_max=0.05, k31=1.0))
+    ctrl.compute(0.0, (0.0, 0.0, 2.0, 0.3, 0.0, 0.0), 0.0, (0.0, 0.0))
+    assert ctrl.signals["r_star_c"] == pytest.approx(-0.05)
+    free = _controller(reference=ref, gains=BacksteppingGains(k31=1.0))
+    free.compute(0.0, (0.0, 0.0, 2.0, 0.3, 0.0, 0.0), 0.0, (0.0, 0.0))
+    assert free.signals["r_star_c"] < -1.0

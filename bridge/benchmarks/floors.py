@@ -11,6 +11,7 @@ on one machine), so the echo side also measures the one-way time.
 """
 from __future__ import annotations
 
+import os
 import socket
 import struct
 import subprocess
@@ -32,8 +33,10 @@ def _sock(port: int) -> socket.socket:
     return s
 
 
-def echo(mode: str, port: int, peer: int) -> None:
+def echo(mode: str, port: int, peer: int, cpu: int | None = None) -> None:
     """Answer every ping until a zero-length datagram; then send back the one-way times."""
+    if cpu is not None:
+        os.sched_setaffinity(0, {cpu})
     s = _sock(port)
     dest = (LOOPBACK, peer)
     one_way = []
@@ -56,12 +59,20 @@ def echo(mode: str, port: int, peer: int) -> None:
     s.close()
 
 
-def pingpong(mode: str, n: int = 5000, warmup: int = 200) -> dict:
-    """Round trips between two processes: rate, round-trip and one-way percentiles (µs)."""
+def pingpong(mode: str, n: int = 5000, warmup: int = 200, cpus: tuple[int, int] | None = None,
+             period: float = 0.0) -> dict:
+    """Round trips between two processes: rate, round-trip and one-way percentiles (µs).
+    `cpus` pins (this side, echo side) to CPUs, as `launch.run` pins (plant, autopilot).
+    `period` > 0 paces the pings (a real-time plant sends one per period and both sides
+    sleep in between, which costs wake-up time that back-to-back pings do not pay)."""
     mine, theirs = free_udp_ports(2)
     s = _sock(mine)
     s.settimeout(10.0)
-    child = subprocess.Popen([sys.executable, "-m", "bridge.benchmarks.floors", "echo", mode, str(theirs), str(mine)])
+    child = subprocess.Popen([sys.executable, "-m", "bridge.benchmarks.floors", "echo", mode, str(theirs), str(mine),
+                              *((str(cpus[1]),) if cpus else ())])
+    saved = os.sched_getaffinity(0)
+    if cpus:
+        os.sched_setaffinity(0, {cpus[0]})
     try:
         s.recv(16)  # echo ready
         dest = (LOOPBACK, theirs)
@@ -72,6 +83,8 @@ def pingpong(mode: str, n: int = 5000, warmup: int = 200) -> dict:
         for i in range(n + warmup):
             if i == warmup:
                 t0 = time.perf_counter()
+            if period > 0:
+                time.sleep(period)
             start = time.perf_counter_ns()
             if mode == "udp":
                 s.sendto(_STAMP.pack(start) + pad, dest)
@@ -85,20 +98,21 @@ def pingpong(mode: str, n: int = 5000, warmup: int = 200) -> dict:
         one_way = np.frombuffer(s.recv(65535), dtype=np.int64)[warmup:]
         child.wait(10)
     finally:
+        os.sched_setaffinity(0, saved)
         if child.poll() is None:
             child.kill()
             child.wait()
         s.close()
     rtt_us = rtt[warmup:] / 1e3
     ow_us = one_way / 1e3
-    return {"mode": mode, "n": n, "rate_hz": n / elapsed,
+    return {"mode": mode, "n": n, "period_s": period, "rate_hz": n / elapsed,
             "rtt_p50_us": float(np.percentile(rtt_us, 50)), "rtt_p99_us": float(np.percentile(rtt_us, 99)),
             "one_way_p50_us": float(np.percentile(ow_us, 50)), "one_way_p99_us": float(np.percentile(ow_us, 99))}
 
 
 if __name__ == "__main__":
     if len(sys.argv) > 1 and sys.argv[1] == "echo":
-        echo(sys.argv[2], int(sys.argv[3]), int(sys.argv[4]))
+        echo(sys.argv[2], int(sys.argv[3]), int(sys.argv[4]), int(sys.argv[5]) if len(sys.argv) > 5 else None)
     else:
         for mode in ("udp", "mavlink"):
             print(pingpong(mode))
