@@ -4,23 +4,32 @@ One call of ``compute(t, state, dt, held)`` is one control sample:
 
 1. position error ``z_e = (x - x_r, y - y_r)``                               eq. (9)-(10)
 2. virtual velocity ``alpha = -k11 z_e - k12 z_e/sqrt(|z_e|^2+delta^2) - v g_v(psi) + p_r'``  eq. (12)
+   (as printed; by default the sway term is taken at psi*, see "deviations" below)
 3. ``u*_c = |alpha|``, ``psi*_c = atan2(alpha_y, alpha_x)``; below ``alpha_eps`` the previous
    psi*_c is held (the first one defaults to the measured heading)              eq. (13)
 4. command filters (dynamic surface control, ``autopilot.command_filter``) give
    ``u*, u*'`` and ``psi*, psi*'`` (angle mode); ``psi_e = wrap(psi - psi*)`` in (-pi, pi]
-5. ``r*_c = -k31 psi_e - k32 psi_e/sqrt(psi_e^2+delta_psi^2) + psi*'``; filtered to ``r*, r*'``  eq. (12)-(13)
+5. ``r*_c = -k31 psi_e - k32 psi_e/sqrt(psi_e^2+delta_psi^2) + psi*'``, clamped to
+   ``+-r_star_max``; filtered to ``r*, r*'``                                    eq. (12)-(13)
 6. ``u_e = u - u*``, ``r_e = r - r*``                                            eq. (14)
 7. regressors (eq. 16, see below), adaptive laws (18)-(19) integrated over ``dt``
 8. control, eq. (17) with the ``phi_r`` correction of the notes (``+ r*' - psi_e``):
    ``phi_u = m_u[-k21 u_e - k22 u_e/sqrt(u_e^2+zeta^2) - W_u.S_u + u*' - tanh(u_e/w_u) dhat_u]``
    ``phi_r = m_r[-k41 r_e - k42 r_e/sqrt(r_e^2+zeta^2) - W_r.S_r + r*' - psi_e - tanh(r_e/w_r) dhat_r]``
 
-Two options, off by default (the printed law): ``gains.sway_form = 1`` evaluates the sway
-term of eq. (12) at psi* instead of psi and solves it exactly (``a0 = -k11 z_e - ... + p_r'``,
-``u* = sqrt(|a0|^2 - v^2)``, ``psi* = atan2(a0) - atan2(v, u*)``; identical to the printed
-form when psi = psi*). The printed ``-v g_v(psi)`` makes psi* rotate with psi when |v| is
-comparable to |alpha|, a positive feedback that spins the boat up under high yaw
-authority (measured: r up to 2.8 rad/s in a transient). ``gains.r_star_max`` clamps r*.
+Two robustness deviations, ON by default (``sway_form = 0`` and ``r_star_max = 1e3``
+restore the printed law):
+
+* ``gains.sway_form = 1``: the sway term of eq. (12) is evaluated at psi* instead of psi
+  and solved exactly (``a0 = -k11 z_e - k12 z_e/sqrt(...) + p_r'``, ``u* = sqrt(|a0|^2 - v^2)``,
+  ``psi* = atan2(a0) - atan2(v, u*)``; identical to the printed form when psi = psi*). The
+  printed ``-v g_v(psi)`` makes psi* rotate with psi when |v| is comparable to |alpha|, a
+  positive feedback (psi*' -> r* -> r) that spins the boat up.
+* ``gains.r_star_max = 0.3`` rad/s clamps the desired yaw rate r* before its filter.
+
+Measured (docs/paper-mapping.md): the printed law lost the track (RMS 0.6-1.9 m, the boat
+circling) in 6 of 10 scenario/reference pairs; with both deviations all 10 tracked to
+<= 2 cm.
 
 In the DSC manner the *filtered* virtual controls are the ones the next stage tracks
 (``psi_e`` uses the filtered psi*, ``u_e``/``r_e`` the filtered u*/r*), so the
@@ -262,7 +271,7 @@ class BacksteppingController:
         cn = self.command_net
         if cn is not None:
             if held != self._held_key:
-                self._held_key = held
+                self._held_key = tuple(held)
                 self._Sp = self._command_regressors(held)
             Spu, Spr = self._Sp
             Su = S + Spu

@@ -102,9 +102,11 @@ class BacksteppingGains:
                     "I_z - N_rdot = 2.76)")
     alpha_eps: float = _p(1e-3, "m/s", 1e-9, 10.0, "below this |alpha| the heading psi* = atan2(alpha) is "
                           "undefined and the previous psi* is held")
-    sway_form: int = _p(0, "1", 0, 1, "eq. (12) sway term: 0 = as printed, -v g_v(psi); 1 = evaluated at psi* "
-                        "(crab-angle form u* = sqrt(|a0|^2-v^2), psi* = atan2(a0) - atan2(v, u*))")
-    r_star_max: float = _p(1e3, "rad/s", 1e-3, 1e3, "clamp of the desired yaw rate r* (1e3: off)")
+    sway_form: int = _p(1, "1", 0, 1, "eq. (12) sway term: 1 (default) = evaluated at psi* and solved exactly "
+                        "(u* = sqrt(|a0|^2-v^2), psi* = atan2(a0) - atan2(v, u*)); 0 = as printed, -v g_v(psi), "
+                        "which spins the boat up in 6 of 10 measured scenarios (docs/paper-mapping.md)")
+    r_star_max: float = _p(0.3, "rad/s", 1e-3, 1e3, "clamp of the desired yaw rate r* (a guidance limit; "
+                           "circles need U/R ~ 0.06 rad/s); 1e3 = off, the printed law")
     dt_max: float = _p(0.5, "s", 1e-4, 60.0, "longest step the filters and adaptive laws integrate over; a "
                        "longer telemetry gap is integrated as dt_max")
     phi_clip: float = _p(5.0, "1", 1.0, 1000.0, "commands are clipped to +-phi_clip*max(|tau-|,|tau+|); at "

@@ -224,3 +224,64 @@ def load(name_or_path: str | Path) -> Scenario:
         los_pid=build(LosPidParams, doc.get("los_pid"), file, "los_pid"),
         link=build(LinkParams, doc.get("link"), file, "link"),
     )
+
+
+def schema() -> list[tuple[str, list[Field]]]:
+    """Every section and key a scenario may hold (the reference table depends on its kind)."""
+    from bridge.config import fields_of
+    return [("scenario", _SCENARIO), ("plant", _PLANT), ("plant.current", _CURRENT), ("actuators", _ACTUATORS),
+            ("[disturbance.sinusoid]", _SINUSOID), ("disturbance.random", _RANDOM),
+            ("controller", fields_of(BacksteppingGains)), ("rbf", fields_of(RbfParams)),
+            ("trigger", fields_of(TriggerParams)), ("los_pid", fields_of(LosPidParams)),
+            ("link", fields_of(LinkParams))]
+
+
+def _default(f: Field) -> str:
+    from bridge.config import REQUIRED
+    if f.default is REQUIRED:
+        return "required"
+    if isinstance(f.default, str):
+        return f'"{f.default}"'
+    if isinstance(f.default, bool):
+        return str(f.default).lower()
+    if isinstance(f.default, list):
+        return "[" + ", ".join(f"{v:g}" for v in f.default) + "]"
+    return f"{f.default:g}"
+
+
+def markdown() -> str:
+    """docs/scenarios.md, generated from the schema so that it cannot drift from the code."""
+    lines = ["# Writing a scenario", "",
+             "A scenario is one TOML file. `msv-hil run FILE.toml --out DIR` runs it; `msv-hil scenarios` lists",
+             "the packaged ones (`bridge/scenarios/`). Every key below is checked when the file loads: an unknown",
+             "key, a missing required value, a wrong type or a value out of range stops the run before anything",
+             "starts, with a message that names the file, the key and what is allowed (exit status 2).",
+             "", "This page is generated from the code (`python -m bridge.scenario > docs/scenarios.md`);",
+             "a test keeps it in step.", "",
+             "Units: SI throughout; angles in rad; NED axes (x North, y East, heading from North).", ""]
+    for section, fields in schema():
+        title = f"[{section}]" if not section.startswith("[") else f"[{section}] (repeat for each sinusoid)"
+        lines += [f"## `{title}`", "", "| key | default | allowed | unit | meaning |", "|---|---|---|---|---|"]
+        for f in fields:
+            allowed = f.allowed().replace("|", "\\|")
+            lines.append(f"| `{f.name}` | {_default(f)} | {allowed} | {f.unit.replace('|', '/')} | "
+                         f"{f.doc.replace('|', '/')} |")
+        lines.append("")
+    lines += ["## `[reference]`", "",
+              "`kind` picks the trajectory; the other keys are its parameters (numbers; pairs as `[x, y]`):", "",
+              "| kind | keys (default) |", "|---|---|"]
+    for kind, cls in REFERENCES.items():
+        params = []
+        for p in inspect.signature(cls).parameters.values():
+            d = p.default
+            params.append(f"`{p.name}`" + ("" if d is inspect.Parameter.empty else f" ({d})"))
+        doc = (cls.__doc__ or "").strip().splitlines()[0]
+        lines.append(f"| `{kind}` | {', '.join(params)}. {doc} |")
+    lines += ["", "## `[plant.overrides]`", "",
+              "Any CyberShip II coefficient (see docs/plant.md) may be overridden by name, e.g. `m = 24.5`;",
+              "`m` and `I_z` must be > 0. The result records the coefficient set as overridden.", ""]
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    print(markdown(), end="")

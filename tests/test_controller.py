@@ -313,6 +313,7 @@ def test_paper_gains_are_defaults():
     assert (g.k11, g.k12, g.k21, g.k22, g.k31, g.k32, g.k41, g.k42) == (0.1, 0.1, 0.2, 0.1, 0.2, 0.05, 0.4, 0.05)
     assert (g.m_u, g.m_r) == (25.8, 2.76)
     assert g.delta == 0.5 and g.gamma_wu == g.lambda_wu == g.gamma_du == g.lambda_du == 1.0
+    assert g.sway_form == 1 and g.r_star_max == 0.3   # robustness deviations, docs/paper-mapping.md
 
 
 def test_params_out_of_range_rejected():
@@ -382,16 +383,16 @@ def test_step_cost_plain_floats():
 @settings(max_examples=100, deadline=None)
 @given(xe=st.floats(-5.0, 5.0), ye=st.floats(-5.0, 5.0), v=st.floats(-0.2, 0.2), u=st.floats(0.0, 1.0))
 def test_sway_form_1_agrees_with_printed_form_at_psi_star(xe, ye, v, u):
-    """Option sway_form = 1 evaluates -v g_v at psi* and solves exactly; where psi = psi* the
-    printed form gives the same psi* and u*."""
+    """sway_form = 1 (default) evaluates -v g_v at psi* and solves exactly; where psi = psi*
+    the printed form (sway_form = 0) gives the same psi* and u*."""
     ref = StraightLine((0.0, 0.0), 0.3, 0.3)
-    crab = _controller(reference=ref, gains=BacksteppingGains(sway_form=1))
+    crab = _controller(reference=ref, gains=BacksteppingGains(sway_form=1, r_star_max=1e3))
     crab.compute(0.0, (xe, ye, 0.0, u, v, 0.0), 0.0, (0.0, 0.0))
     sig = crab.signals
     if sig["u_star_c"] < 1e-3:
         return
     psi_star = sig["psi_star_c"]
-    printed = _controller(reference=ref)
+    printed = _controller(reference=ref, gains=BacksteppingGains(sway_form=0, r_star_max=1e3))
     printed.compute(0.0, (xe, ye, psi_star, u, v, 0.0), 0.0, (0.0, 0.0))
     assert printed.signals["psi_star_c"] == pytest.approx(psi_star, abs=1e-9)
     assert printed.signals["u_star_c"] == pytest.approx(sig["u_star_c"], rel=1e-9)
@@ -402,6 +403,22 @@ def test_r_star_max_clamps_desired_yaw_rate():
     ctrl = _controller(reference=ref, gains=BacksteppingGains(r_star_max=0.05, k31=1.0))
     ctrl.compute(0.0, (0.0, 0.0, 2.0, 0.3, 0.0, 0.0), 0.0, (0.0, 0.0))
     assert ctrl.signals["r_star_c"] == pytest.approx(-0.05)
-    free = _controller(reference=ref, gains=BacksteppingGains(k31=1.0))
+    free = _controller(reference=ref, gains=BacksteppingGains(k31=1.0, r_star_max=1e3))
     free.compute(0.0, (0.0, 0.0, 2.0, 0.3, 0.0, 0.0), 0.0, (0.0, 0.0))
     assert free.signals["r_star_c"] < -1.0
+
+
+def test_printed_guidance_depends_on_heading_crab_form_does_not():
+    """The mechanism behind the spin-up: with the printed sway term psi* moves with psi
+    (positive feedback through psi*' -> r*); the crab form's psi* does not depend on psi."""
+    ref = StraightLine((0.0, 0.0), 0.0, 0.1)
+    out = {}
+    for form in (0, 1):
+        vals = []
+        for psi in (0.0, 0.5):
+            c = _controller(reference=ref, gains=BacksteppingGains(sway_form=form, r_star_max=1e3))
+            c.compute(0.0, (0.0, 0.0, psi, 0.05, -0.08, 0.0), 0.0, (0.0, 0.0))
+            vals.append(c.signals["psi_star_c"])
+        out[form] = vals[1] - vals[0]
+    assert abs(out[0]) > 0.1      # psi* turned with the boat (0.18 rad for 0.5 rad)
+    assert out[1] == pytest.approx(0.0, abs=1e-12)
