@@ -81,7 +81,7 @@ def cmd_compare(args) -> int:
         r = execute(sc, variant, args.transport, args.clock, out / variant)
         rows.append(_save(r, out / variant))
         results.append(r)
-    draw(results, out / "figures")
+    draw([r for r in results if r.controller in ("paper", COMPARISON)], out / "figures")  # overlaid as the paper does
     table = compare_table(rows)
     (out / "compare.md").write_text(table)
     print(table)

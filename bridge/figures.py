@@ -68,7 +68,7 @@ def draw(results: list[RunResult], out_dir: Path) -> list[Path]:
     ax.set_ylabel("North x (m)")
     ax.set_aspect("equal", adjustable="datalim")
     ax.legend(fontsize=8)
-    fig.suptitle(f"Fig. 1 Trajectory of reference tracking ({title})")
+    fig.suptitle(f"Fig. 1 Trajectory ({title})")
     save(fig, FIGURES[0])
 
     # Fig. 2 position and heading
@@ -146,7 +146,7 @@ def draw(results: list[RunResult], out_dir: Path) -> list[Path]:
         a.set_ylabel(lab)
         a.legend(fontsize=7, ncol=2)
     axs[-1].set_xlabel("t (s)")
-    fig.suptitle("Fig. 6 Control inputs phi (held command) and applied tau, with the asymmetric bounds")
+    fig.suptitle("Fig. 6 Held command phi and applied tau against the asymmetric bounds")
     save(fig, FIGURES[5])
 
     # Fig. 7 inter-event intervals

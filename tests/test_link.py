@@ -19,8 +19,13 @@ def short():
 
 
 @pytest.fixture(scope="module")
-def lockstep_run(short, tmp_path_factory):
-    return launch.run(short, "paper", "lockstep", tmp_path_factory.mktemp("lockstep"))
+def lockstep_dir(tmp_path_factory):
+    return tmp_path_factory.mktemp("lockstep")
+
+
+@pytest.fixture(scope="module")
+def lockstep_run(short, lockstep_dir):
+    return launch.run(short, "paper", "lockstep", lockstep_dir)
 
 
 def test_lockstep_equals_inprocess(short, lockstep_run):
@@ -68,9 +73,9 @@ def test_lockstep_latency_is_measured_and_plausible(lockstep_run):
     assert np.percentile(lat, 50) < 100_000  # generous: 100 ms on loopback
 
 
-def test_tlog_is_readable_by_pymavlink(lockstep_run, tmp_path):
+def test_tlog_is_readable_by_pymavlink(lockstep_run, lockstep_dir):
     from pymavlink import mavutil
-    path = next(p for p in (tmp_path.parent).glob("**/hil.tlog"))
+    path = next(lockstep_dir.glob("**/hil.tlog"))
     mlog = mavutil.mavlink_connection(str(path))
     kinds = {}
     while (m := mlog.recv_match()) is not None:
