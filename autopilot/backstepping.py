@@ -144,16 +144,11 @@ class BacksteppingController:
         g = gains if gains is not None else BacksteppingGains()
         if not callable(reference):
             raise TypeError("reference must be callable: ref(t) -> (x_r, y_r, xd, yd, xdd, ydd)")
-        self.gains = g
         self.reference = reference
         self.saturation_aware = bool(saturation_aware)
         self.bounds_u = check_bounds(bounds_u, "bounds_u")
         self.bounds_r = check_bounds(bounds_r, "bounds_r")
-        self.network = base_network(rbf)
-        self.command_net = command_network(rbf) if self.saturation_aware else None
-        n = self.network.size + (self.command_net.size if self.command_net is not None else 0)
-        self.W_u = [0.0] * n
-        self.W_r = [0.0] * n
+        self._build_networks(rbf)
         self.dhat_u = 0.0
         self.dhat_r = 0.0
         self.filter_u = CommandFilter(g.tf_u)
@@ -164,7 +159,30 @@ class BacksteppingController:
         self.output = (0.0, 0.0)
         self._psi_c: float | None = None
         self._sig: tuple = (0.0,) * len(SIGNAL_NAMES)
-        # constants of the hot path
+        self._set_gains(g)
+
+    def _build_networks(self, rbf: RbfParams | RBFNetwork | None) -> None:
+        self.network = base_network(rbf)
+        self.command_net = command_network(rbf) if self.saturation_aware else None
+        n = self.network.size + (self.command_net.size if self.command_net is not None else 0)
+        self.W_u = [0.0] * n
+        self.W_r = [0.0] * n
+        self._held_key = (None, None)
+        self._Sp = ([], [])
+
+    def retune(self, gains: BacksteppingGains, rbf: RbfParams | None = None) -> None:
+        """New gains from the next ``compute`` on, keeping the filters' and adaptive laws' state.
+        A new ``rbf`` rebuilds the networks, whose weights then relearn from zero."""
+        self.filter_u.retune(gains.tf_u)
+        self.filter_psi.retune(gains.tf_psi)
+        self.filter_r.retune(gains.tf_r)
+        if rbf is not None:
+            self._build_networks(rbf)
+        self._set_gains(gains)
+
+    def _set_gains(self, g: BacksteppingGains) -> None:
+        """The gains and the constants of the hot path derived from them."""
+        self.gains = g
         self._lim_u = g.phi_clip * max(-self.bounds_u[0], self.bounds_u[1])
         self._lim_r = g.phi_clip * max(-self.bounds_r[0], self.bounds_r[1])
         self._pos_u, self._neg_u = 1.0 / self.bounds_u[1], -1.0 / self.bounds_u[0]
@@ -180,9 +198,6 @@ class BacksteppingController:
         self._Edu = self._Edr = 1.0
         self._k = (g.k11, g.k12, g.k21, g.k22, g.k31, g.k32, g.k41, g.k42, g.m_u, g.m_r,
                    1.0 / g.w_u, 1.0 / g.w_r, g.alpha_eps, g.dt_max)
-        # the held command only changes at events: cache its regressor
-        self._held_key = (None, None)
-        self._Sp = ([], [])
 
     # ------------------------------------------------------------------ logging
     @property

@@ -56,10 +56,7 @@ class CommandFilter:
     __slots__ = ("time_constant", "angle", "x", "xdot", "_eps", "_xc", "_dt", "_E", "_started")
 
     def __init__(self, time_constant: float, angle: bool = False):
-        T = float(time_constant)
-        if not (math.isfinite(T) and T > 0.0):
-            raise ValueError(f"CommandFilter: time constant must be a finite number > 0 s, got {time_constant!r}")
-        self.time_constant = T
+        self.retune(time_constant)
         self.angle = bool(angle)
         self.x = 0.0
         self.xdot = 0.0
@@ -68,6 +65,14 @@ class CommandFilter:
         self._dt = -1.0
         self._E = 1.0
         self._started = False
+
+    def retune(self, time_constant: float) -> None:
+        """A new time constant from the next update on; the filter state is kept."""
+        T = float(time_constant)
+        if not (math.isfinite(T) and T > 0.0):
+            raise ValueError(f"CommandFilter: time constant must be a finite number > 0 s, got {time_constant!r}")
+        self.time_constant = T
+        self._dt = -1.0  # the cached exp(-dt/T) belongs to the old T
 
     def update(self, x_c: float, dt: float) -> tuple[float, float]:
         if not self._started:

@@ -81,6 +81,13 @@ class LosPid:
         self.output = (0.0, 0.0)
         self._sig: tuple = (0.0,) * len(LOS_SIGNAL_NAMES)
 
+    def retune(self, params: LosPidParams) -> None:
+        """New gains from the next ``compute`` on; integrators and filters keep their state."""
+        self.filter_psi.retune(params.tf_los)
+        self.filter_eu.retune(params.tf_los)
+        self.filter_beta.retune(params.tf_beta)
+        self.params = params
+
     @property
     def signals(self) -> Signals:
         s = Signals(zip(LOS_SIGNAL_NAMES, self._sig))

@@ -16,6 +16,9 @@ from bridge.wire import (AUTOPILOT_COMPONENT, MSG_HEARTBEAT, MSG_ODOMETRY, VESSE
                          phi_scale, read_telemetry)
 
 SIGNALS = ("x_r", "y_r", "psi_star", "u_star", "r_star", "x_e", "y_e", "psi_e", "u_e", "r_e")
+# an older sample within this of the newest is a late copy (refused); further back, or after
+# the failsafe, the plant restarted
+REORDER_WINDOW_USEC = 1_000_000
 COLUMNS = ("t", "omega_u", "omega_r", "held_u", "held_r", "fired_u", "fired_r") + SIGNALS
 
 
@@ -48,8 +51,9 @@ class AutopilotNode:
         self.acks_sent = 0
         self.telemetry_received = 0
         self.restarts = 0  # plant restarts seen (telemetry clock went backwards)
-        self.refused = {"wrong system id": 0, "non-finite telemetry": 0, "repeated telemetry": 0,
-                        "unexpected message": 0}
+        self.refused = {"wrong system id": 0, "non-finite or out-of-range telemetry": 0, "repeated telemetry": 0,
+                        "stale telemetry": 0, "unexpected message": 0}
+        self.peer_lost = False  # the failsafe fired: a clock going backwards now means a restart
 
     def handle(self, datagram: bytes) -> list[bytes]:
         out: list[bytes] = []
@@ -67,15 +71,19 @@ class AutopilotNode:
     def _on_telemetry(self, m) -> list[bytes]:
         tel = read_telemetry(m)
         if tel is None:
-            self.refused["non-finite telemetry"] += 1
+            self.refused["non-finite or out-of-range telemetry"] += 1
             return []
         if tel.time_usec == self.last_usec:  # a resend (our answer was lost): answer the same again
             self.refused["repeated telemetry"] += 1
             return self.last_replies
-        if tel.time_usec < self.last_usec:  # the plant restarted: start the controller afresh
-            self.restarts += 1
+        if tel.time_usec < self.last_usec:
+            if not self.peer_lost and self.last_usec - tel.time_usec <= REORDER_WINDOW_USEC:
+                self.refused["stale telemetry"] += 1  # a late or duplicated copy of an older sample
+                return []
+            self.restarts += 1  # the plant restarted: start the controller afresh
             self.autopilot = build_autopilot(self.scenario, self.variant)
         self.last_usec = tel.time_usec
+        self.peer_lost = False
         self.telemetry_received += 1
         ap = self.autopilot
         t = tel.time_usec * 1e-6
@@ -98,6 +106,7 @@ class AutopilotNode:
     def failsafe_setpoint(self) -> bytes:
         """A zero command, newer than anything sent (telemetry lost: stop the boat)."""
         self.last_usec += 1
+        self.peer_lost = True
         self.setpoints_sent += 1
         self.last_setpoint_usec = self.last_usec
         return self.codec.setpoint(self.last_usec, 0.0, 0.0, self.scale_u, self.scale_r, self.lockstep)

@@ -24,7 +24,7 @@ from autopilot.variants import VARIANTS
 from bridge.config import ConfigError
 from bridge.link import UdpLink
 from bridge.scenario import load
-from bridge.wire import mavlink
+from bridge.wire import VESSEL_SYSTEM_ID, mavlink
 
 
 class AutopilotProcess:
@@ -88,6 +88,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="directory for the records")
     p.add_argument("--cpu", type=int, help="pin this process to one CPU (benchmarks say when they do)")
     p.add_argument("--telemetry-timeout", type=float, help="override link.telemetry_timeout (s)")
+    p.add_argument("--system-id", type=int, default=VESSEL_SYSTEM_ID, help="MAVLink system id of the vessel (1..254)")
     return p
 
 
@@ -105,7 +106,10 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as exc:
         print(f"msv-autopilot: {exc}", file=sys.stderr)
         return 2
-    node = AutopilotNode(sc, args.controller, lockstep=args.clock == "lockstep")
+    if not 1 <= args.system_id <= 254:
+        print(f"msv-autopilot: --system-id {args.system_id}: must be 1..254", file=sys.stderr)
+        return 2
+    node = AutopilotNode(sc, args.controller, lockstep=args.clock == "lockstep", system_id=args.system_id)
     proc = AutopilotProcess(node, link, args.telemetry_timeout or sc.link.telemetry_timeout,
                             1.0 / sc.link.heartbeat_rate)
     if args.cpu is not None:

@@ -38,7 +38,7 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["DynamicTrigger", "StaticTrigger", "PeriodicTrigger", "make_trigger_pair"]
+__all__ = ["DynamicTrigger", "StaticTrigger", "PeriodicTrigger", "make_trigger_pair", "retune_trigger_pair"]
 
 _DWELL_TOL = 1e-9  # s: float noise in sample times must not block an event exactly at the dwell
 
@@ -77,13 +77,8 @@ class DynamicTrigger(_Base):
 
     def __init__(self, h1: float, h2: float, h3: float, h4: float, eta0: float = 0.0,
                  abs_threshold: float = 0.0, dwell: float = 0.0):
-        self.h1 = _nonneg("DynamicTrigger.h1", h1)
-        self.h2 = _nonneg("DynamicTrigger.h2", h2)
-        self.h3 = _nonneg("DynamicTrigger.h3", h3, positive=True)
-        self.h4 = _nonneg("DynamicTrigger.h4", h4, positive=True)
+        self.retune(h1, h2, h3, h4, abs_threshold, dwell)
         self.eta0 = _nonneg("DynamicTrigger.eta0", eta0)
-        self.abs_threshold = _nonneg("DynamicTrigger.abs_threshold", abs_threshold)
-        self.dwell = _nonneg("DynamicTrigger.dwell", dwell)
         self._init_counters()
         self.eta = self.eta0
         self.clamps = 0
@@ -92,6 +87,16 @@ class DynamicTrigger(_Base):
         self._E = 1.0
         self._F = 0.0
         self._forced = False
+
+    def retune(self, h1: float, h2: float, h3: float, h4: float, abs_threshold: float, dwell: float) -> None:
+        """New constants from the next check on; eta and the event history are kept."""
+        self.h1 = _nonneg("DynamicTrigger.h1", h1)
+        self.h2 = _nonneg("DynamicTrigger.h2", h2)
+        self.h3 = _nonneg("DynamicTrigger.h3", h3, positive=True)
+        self.h4 = _nonneg("DynamicTrigger.h4", h4, positive=True)
+        self.abs_threshold = _nonneg("DynamicTrigger.abs_threshold", abs_threshold)
+        self.dwell = _nonneg("DynamicTrigger.dwell", dwell)
+        self._dt = -1.0  # the cached decay factors belong to the old h1
 
     @property
     def max_dt(self) -> float:
@@ -150,11 +155,14 @@ class StaticTrigger(_Base):
     __slots__ = ("relative", "abs_threshold", "dwell", "eta")
 
     def __init__(self, relative: float, abs_threshold: float = 0.0, dwell: float = 0.0):
+        self.retune(relative, abs_threshold, dwell)
+        self.eta = 0.0
+        self._init_counters()
+
+    def retune(self, relative: float, abs_threshold: float, dwell: float) -> None:
         self.relative = _nonneg("StaticTrigger.relative", relative)
         self.abs_threshold = _nonneg("StaticTrigger.abs_threshold", abs_threshold)
         self.dwell = _nonneg("StaticTrigger.dwell", dwell)
-        self.eta = 0.0
-        self._init_counters()
 
     def threshold(self, omega: float) -> float:
         return self.relative * abs(omega) + self.abs_threshold
@@ -188,6 +196,16 @@ class PeriodicTrigger(_Base):
         self._record(t)
         self.fired = True
         return True
+
+
+def retune_trigger_pair(trigger_u, trigger_r, p) -> None:
+    """Give a running pair (from ``make_trigger_pair``) the constants of TriggerParams ``p``."""
+    if isinstance(trigger_u, DynamicTrigger):
+        trigger_u.retune(p.h1_u, p.h2_u, p.h3_u, p.h4_u, p.abs_u, p.dwell)
+        trigger_r.retune(p.h1_r, p.h2_r, p.h3_r, p.h4_r, p.abs_r, p.dwell)
+    elif isinstance(trigger_u, StaticTrigger):
+        trigger_u.retune(p.static_rel, p.abs_u, p.dwell)
+        trigger_r.retune(p.static_rel, p.abs_r, p.dwell)
 
 
 def make_trigger_pair(kind: str, params=None):

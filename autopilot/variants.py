@@ -36,7 +36,7 @@ from autopilot.backstepping import BacksteppingController
 from autopilot.los_pid import LosPid
 from autopilot.params import BacksteppingGains, LosPidParams, RbfParams, TriggerParams
 from autopilot.reference import make_reference
-from autopilot.trigger import make_trigger_pair
+from autopilot.trigger import make_trigger_pair, retune_trigger_pair
 
 __all__ = ["Autopilot", "make_autopilot", "VARIANTS"]
 
@@ -91,6 +91,15 @@ class Autopilot:
             self.transmissions += 1
             return new
         return None
+
+    def retune(self, gains: BacksteppingGains, rbf: RbfParams | None, trigger: TriggerParams,
+               los_pid: LosPidParams) -> None:
+        """New parameters from the next ``step`` on (``rbf`` not None: rebuild the networks)."""
+        if isinstance(self.controller, LosPid):
+            self.controller.retune(los_pid)
+        else:
+            self.controller.retune(gains, rbf)
+        retune_trigger_pair(self.trigger_u, self.trigger_r, trigger)
 
     @property
     def signals(self):

@@ -130,6 +130,32 @@ class UdpLink:
             self.tlog.close()
 
 
+class Tap:
+    """Copies of datagrams sent, never waiting, to a listener on 127.0.0.1:port (the
+    telemetry bridge); a copy that cannot be sent is counted in `errors`, never raised."""
+
+    def __init__(self, port: int):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind((LOOPBACK, 0))
+        self.sock.setblocking(False)
+        self.dest = (LOOPBACK, port)
+        self.sent = 0
+        self.errors: Counter[str] = Counter()
+
+    def send(self, datagram: bytes) -> None:
+        try:
+            self.sock.sendto(datagram, self.dest)
+            self.sent += 1
+        except OSError as exc:  # full buffer (EAGAIN), no listener (ECONNREFUSED), ...
+            self.errors[type(exc).__name__] += 1
+
+    def as_dict(self) -> dict:
+        return {"port": self.dest[1], "sent": self.sent, "errors": dict(self.errors)}
+
+    def close(self) -> None:
+        self.sock.close()
+
+
 class MemoryLink:
     """One end of an in-process channel; `MemoryLink.pair()` makes two connected ends."""
 
@@ -158,10 +184,19 @@ class MemoryLink:
 
 def free_udp_ports(n: int) -> list[int]:
     """n distinct free UDP ports on 127.0.0.1 (bound, read and released together)."""
+    return _free_ports(n, socket.SOCK_DGRAM)
+
+
+def free_tcp_ports(n: int) -> list[int]:
+    """n distinct free TCP ports on 127.0.0.1 (for zenoh endpoints)."""
+    return _free_ports(n, socket.SOCK_STREAM)
+
+
+def _free_ports(n: int, kind: int) -> list[int]:
     socks = []
     try:
         for _ in range(n):
-            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            s = socket.socket(socket.AF_INET, kind)
             s.bind((LOOPBACK, 0))
             socks.append(s)
         return [s.getsockname()[1] for s in socks]

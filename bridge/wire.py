@@ -25,6 +25,8 @@ from dataclasses import dataclass
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402  (dialect after MAVLINK20)
 
+from bridge.frames import Frames  # noqa: E402
+
 VESSEL_SYSTEM_ID = 1
 AUTOPILOT_COMPONENT = mavlink.MAV_COMP_ID_AUTOPILOT1  # 1
 PLANT_COMPONENT = mavlink.MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY  # 197: the component that publishes ODOMETRY
@@ -32,11 +34,18 @@ PHI_SCALE_FACTOR = 5.0  # controls[i] = phi_i / (5 max(|tau_minus|, tau_plus)); 
 LOCKSTEP_FLAG = mavlink.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP
 _ZERO_COV = [0.0] * 21  # simulated ground truth: zero covariance
 _ZERO_CONTROLS = [0.0] * 14
+# telemetry beyond these is refused as absurd: |x|, |y| m; |psi| rad; |u|, |v| m/s; |r| rad/s
+TELEMETRY_LIMITS = (1e5, 1e5, 2 * math.pi, 50.0, 50.0, 50.0)
+MAX_TIME_USEC = 10**12  # 1e6 s, the longest scenario
+_HOT = (mavlink.MAVLink_odometry_message, mavlink.MAVLink_hil_actuator_controls_message,
+        mavlink.MAVLink_timesync_message)
 
 MSG_ODOMETRY = mavlink.MAVLINK_MSG_ID_ODOMETRY
 MSG_SETPOINT = mavlink.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS
 MSG_STEP_ACK = mavlink.MAVLINK_MSG_ID_TIMESYNC
 MSG_HEARTBEAT = mavlink.MAVLINK_MSG_ID_HEARTBEAT
+MSG_STATUSTEXT = mavlink.MAVLINK_MSG_ID_STATUSTEXT
+STATUSTEXT_LEN = 50  # characters in one STATUSTEXT frame
 
 
 def phi_scale(bounds: tuple[float, float]) -> float:
@@ -81,6 +90,7 @@ class Codec:
     def __init__(self, system_id: int, component_id: int):
         self.mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
         self.mav.robust_parsing = True
+        self.frames = Frames(self.mav, _HOT)  # the per-step frames, packed and parsed in one pass
         self.rejected: Counter[str] = Counter()
 
     # -- encoding -------------------------------------------------------------------
@@ -88,53 +98,73 @@ class Codec:
         x, y, psi, u, v, r = state
         half = 0.5 * psi
         q = [math.cos(half), 0.0, 0.0, math.sin(half)]  # yaw-only attitude, NED
-        return self.mav.odometry_encode(
-            time_usec, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,
+        return self.frames.pack(
+            mavlink.MAVLink_odometry_message, time_usec, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,
             x, y, 0.0, q, u, v, 0.0, 0.0, 0.0, r, _ZERO_COV, _ZERO_COV,
-            0, mavlink.MAV_ESTIMATOR_TYPE_NAIVE, 100).pack(self.mav)
+            0, mavlink.MAV_ESTIMATOR_TYPE_NAIVE, 100)
 
     def setpoint(self, time_usec: int, phi_u: float, phi_r: float,
                  scale_u: float, scale_r: float, lockstep: bool) -> bytes:
         c_u = min(1.0, max(-1.0, phi_u / scale_u))
         c_r = min(1.0, max(-1.0, phi_r / scale_r))
         mode = mavlink.MAV_MODE_FLAG_SAFETY_ARMED | mavlink.MAV_MODE_FLAG_HIL_ENABLED | mavlink.MAV_MODE_FLAG_AUTO_ENABLED
-        return self.mav.hil_actuator_controls_encode(
-            time_usec, [c_u, c_r] + _ZERO_CONTROLS, mode, LOCKSTEP_FLAG if lockstep else 0).pack(self.mav)
+        return self.frames.pack(mavlink.MAVLink_hil_actuator_controls_message,
+                                time_usec, [c_u, c_r] + _ZERO_CONTROLS, mode, LOCKSTEP_FLAG if lockstep else 0)
 
     def step_ack(self, time_usec: int, last_setpoint_usec: int) -> bytes:
-        return self.mav.timesync_encode(time_usec, last_setpoint_usec).pack(self.mav)
+        return self.frames.pack(mavlink.MAVLink_timesync_message, time_usec, last_setpoint_usec)
 
     def heartbeat(self, mav_type: int, autopilot: int, base_mode: int = 0,
                   custom_mode: int = 0, system_status: int = mavlink.MAV_STATE_ACTIVE) -> bytes:
-        return self.mav.heartbeat_encode(mav_type, autopilot, base_mode, custom_mode,
-                                         system_status).pack(self.mav)
+        return self.pack(self.mav.heartbeat_encode(mav_type, autopilot, base_mode, custom_mode, system_status))
 
     def component_heartbeat(self) -> bytes:
         """HEARTBEAT of a non-vehicle component (the plant): no ground station takes it for the boat."""
         return self.heartbeat(mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID)
 
+    def pack(self, msg) -> bytes:
+        """Any other pymavlink message, framed with this end's ids and the next sequence number."""
+        frame = msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) % 256
+        return frame
+
+    def statustext(self, text: str, severity: int) -> bytes:
+        """STATUSTEXT (a state change said in words), cut to the frame's 50 characters."""
+        return self.pack(self.mav.statustext_encode(severity, text[:STATUSTEXT_LEN].encode()))
+
     # -- decoding -------------------------------------------------------------------
     def decode(self, datagram: bytes) -> list:
+        """The valid messages of one datagram. A datagram with any part that is not a valid
+        frame is counted once in `rejected`, under the cause of its first bad part."""
+        if not datagram:
+            self.rejected["empty datagram"] += 1
+            return []
+        fast = self.frames.parse(datagram)
+        if fast is not None:
+            return fast
         mav = self.mav
+        causes = []
         try:
             msgs = mav.parse_buffer(datagram) or []
         except Exception as exc:  # pymavlink raises on a few malformed headers even when robust
-            self.rejected[f"parse error: {type(exc).__name__}"] += 1
+            causes.append(f"parse error: {type(exc).__name__}")
             msgs = []
-        if mav.buf_len() > 0:  # a frame cut off at the end of the datagram
-            self.rejected["truncated"] += 1
-            mav.buf = bytearray()
-            mav.buf_index = 0
-            mav.expected_length = mavlink.HEADER_LEN_V1 + 2
         good = []
         for m in msgs:
             mid = m.get_msgId()
             if mid == mavlink.MAVLINK_MSG_ID_BAD_DATA:
-                self.rejected[_cause(m.reason)] += 1
+                causes.append(_cause(m.reason))
             elif mid == mavlink.MAVLINK_MSG_ID_UNKNOWN:
-                self.rejected["unknown message id"] += 1
+                causes.append("unknown message id")
             else:
                 good.append(m)
+        if mav.buf_len() > 0:  # a frame cut off at the end of the datagram
+            causes.append("truncated")
+            mav.buf = bytearray()
+            mav.buf_index = 0
+            mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+        if causes:
+            self.rejected[causes[0]] += 1
         return good
 
 
@@ -149,11 +179,14 @@ def _cause(reason: str) -> str:
 
 
 def read_telemetry(m) -> Telemetry | None:
-    """ODOMETRY -> Telemetry; None if a field is not finite (the sample is refused)."""
+    """ODOMETRY -> Telemetry; None if a field is not finite or out of TELEMETRY_LIMITS, the
+    heading quaternion is not a unit one, or `time_usec` is beyond MAX_TIME_USEC (refused)."""
     q0, q3 = m.q[0], m.q[3]
     psi = 2.0 * math.atan2(q3, q0)
     state = (m.x, m.y, psi, m.vx, m.vy, m.yawspeed)
-    if not all(math.isfinite(s) for s in state):
+    if not all(math.isfinite(s) and abs(s) <= limit for s, limit in zip(state, TELEMETRY_LIMITS)):
+        return None
+    if abs(q0 * q0 + q3 * q3 - 1.0) > 1e-3 or m.time_usec > MAX_TIME_USEC:
         return None
     return Telemetry(m.time_usec, state)
 
@@ -168,3 +201,39 @@ def read_setpoint(m, scale_u: float, scale_r: float) -> Setpoint | None:
 
 def read_step_ack(m) -> StepAck:
     return StepAck(m.tc1, m.ts1)
+
+
+# -- telemetry for zenoh (bridge.telemetry_bridge) -------------------------------------
+_NOT_TELEMETRY = {MSG_STEP_ACK}  # lockstep acknowledgements: a simulation artefact, not the boat's data
+
+
+def telemetry_sample(m) -> tuple[str, dict] | None:
+    """A decoded frame as (kind, fields) for publishing under msv/<sysid>/<kind>; None if
+    it is not telemetry. Units: m, rad, m/s, rad/s, s; set-point channels in -1..1
+    (times the channel scale S gives N and N·m). Messages without a schema of their own
+    keep their MAVLink fields under the kind `<message name in lower case>`."""
+    mid = m.get_msgId()
+    if mid in _NOT_TELEMETRY:
+        return None
+    if mid == MSG_ODOMETRY:
+        tel = read_telemetry(m)
+        x, y, psi, u, v, r = tel.state if tel else (math.nan,) * 6  # the bridge refuses non-finite samples
+        return "state", {"t_sim": m.time_usec * 1e-6, "x": x, "y": y, "psi": psi, "u": u, "v": v, "r": r}
+    if mid == MSG_SETPOINT:
+        return "setpoint", {"t_sim": m.time_usec * 1e-6, "u_cmd": m.controls[0], "r_cmd": m.controls[1],
+                            "lockstep": bool(m.flags & LOCKSTEP_FLAG)}
+    if mid == MSG_STATUSTEXT:
+        return "event", {"text": m.text, "severity": _enum_name("MAV_SEVERITY", m.severity)}
+    if mid == MSG_HEARTBEAT:
+        return "heartbeat", {"type": m.type, "autopilot": m.autopilot, "base_mode": m.base_mode,
+                             "system_status": _enum_name("MAV_STATE", m.system_status)}
+    if mid in (mavlink.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT, mavlink.MAVLINK_MSG_ID_NAMED_VALUE_INT):
+        return f"tracking/{m.name}", {"t_sim": m.time_boot_ms * 1e-3, "value": m.value}
+    fields = m.to_dict()
+    del fields["mavpackettype"]
+    return m.get_type().lower(), fields
+
+
+def _enum_name(enum: str, value: int) -> str:
+    entry = mavlink.enums[enum].get(value)
+    return entry.name if entry else str(value)

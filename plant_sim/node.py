@@ -46,6 +46,7 @@ class PlantNode:
     def __init__(self, scenario: Scenario, system_id: int = VESSEL_SYSTEM_ID):
         self.plant = build_plant(scenario)
         self.sensor_every = scenario.sensor_every
+        self.period_usec = usec(scenario.sensor_period)
         self.system_id = system_id
         self.scale_u = phi_scale(scenario.bounds_u)
         self.scale_r = phi_scale(scenario.bounds_r)
@@ -78,6 +79,9 @@ class PlantNode:
                     continue
                 if sp.time_usec <= self.last_setpoint_usec:
                     self.refused["stale or duplicate set-point"] += 1
+                    continue
+                if sp.time_usec > usec(self.plant.t) + self.period_usec:  # answers no sample we sent
+                    self.refused["set-point from the future"] += 1
                     continue
                 self.plant.set_command(sp.phi_u, sp.phi_r)
                 self.last_setpoint_usec = sp.time_usec

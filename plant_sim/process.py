@@ -11,6 +11,10 @@ Actuator watchdog: no valid message from the autopilot (set-point, acknowledgeme
 heartbeat) for `link.watchdog_timeout` seconds zeroes the actuators and says so on
 stderr; the next valid set-point re-engages them.
 
+Telemetry tap (`--tap PORT`, for msv-bridge): a copy of every telemetry frame sent, of
+every datagram whose set-point was applied and a STATUSTEXT at each watchdog change go
+to 127.0.0.1:PORT without ever waiting (failed copies are counted in plant.json).
+
 On exit it writes its records (`plant.npz`, `plant_setpoints.npz`, `plant.json`) to --out.
 """
 from __future__ import annotations
@@ -27,9 +31,9 @@ from pathlib import Path
 import numpy as np
 
 from bridge.config import ConfigError
-from bridge.link import Tlog, UdpLink
+from bridge.link import Tap, Tlog, UdpLink
 from bridge.scenario import load
-from bridge.wire import usec
+from bridge.wire import VESSEL_SYSTEM_ID, mavlink, usec
 from plant_sim.node import PlantNode
 
 RESEND_S = 0.05  # lockstep: resend telemetry when no acknowledgement came for this long
@@ -37,9 +41,10 @@ RESEND_S = 0.05  # lockstep: resend telemetry when no acknowledgement came for t
 
 class PlantProcess:
     def __init__(self, node: PlantNode, link: UdpLink, samples: int, period: float,
-                 watchdog_timeout: float, heartbeat_period: float):
+                 watchdog_timeout: float, heartbeat_period: float, tap: Tap | None = None):
         self.node = node
         self.link = link
+        self.tap = tap
         self.samples = samples
         self.period = period
         self.watchdog_timeout = watchdog_timeout
@@ -60,6 +65,8 @@ class PlantProcess:
         t_us = usec(self.node.plant.t)
         self.sent_at[t_us] = time.perf_counter_ns()
         self.link.send(frame)
+        if self.tap:
+            self.tap.send(frame)
         self._last_frame = frame
         return t_us
 
@@ -73,12 +80,15 @@ class PlantProcess:
         if valid:
             self.last_peer = time.monotonic()
         if node.setpoints_applied > before:
+            if self.tap:
+                self.tap.send(data)
             sent = self.sent_at.pop(node.last_setpoint_usec, None)
             if sent is not None:
                 self.latency_ns.append(time.perf_counter_ns() - sent)
             if self.watchdog_tripped:
                 self.watchdog_tripped = False
                 print(f"msv-plant: set-points resumed at t={node.plant.t:.3f} s", file=sys.stderr, flush=True)
+                self._tap_status("set-points resumed", mavlink.MAV_SEVERITY_NOTICE)
 
     def _watchdog(self, now: float) -> None:
         if not self.watchdog_tripped and now - self.last_peer > self.watchdog_timeout:
@@ -87,6 +97,11 @@ class PlantProcess:
             self.watchdog_trips += 1
             print(f"msv-plant: WATCHDOG: nothing from the autopilot for {now - self.last_peer:.2f} s: "
                   f"actuators zeroed at t={self.node.plant.t:.3f} s", file=sys.stderr, flush=True)
+            self._tap_status("WATCHDOG: actuators zeroed", mavlink.MAV_SEVERITY_CRITICAL)
+
+    def _tap_status(self, text: str, severity: int) -> None:
+        if self.tap:
+            self.tap.send(self.node.codec.statustext(text, severity))
 
     def _heartbeat(self, now: float) -> None:
         if now >= self.next_heartbeat:
@@ -149,7 +164,7 @@ class PlantProcess:
         info = {"plant": self.node.counts(), "link": self.link.counters.as_dict(),
                 "peak_rss_kib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
                 "watchdog_trips": self.watchdog_trips, "overruns": self.overruns, "resends": self.resends,
-                "loop_seconds": self.loop_seconds}
+                "loop_seconds": self.loop_seconds, "tap": self.tap.as_dict() if self.tap else None}
         (out / "plant.json").write_text(json.dumps(info, indent=2))
 
 
@@ -164,6 +179,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--cpu", type=int, help="pin this process to one CPU (benchmarks say when they do)")
     p.add_argument("--tlog", help="write every datagram of the link to this .tlog")
     p.add_argument("--watchdog-timeout", type=float, help="override link.watchdog_timeout (s)")
+    p.add_argument("--tap", type=int, metavar="PORT", help="copy telemetry, set-points and watchdog changes to "
+                   "UDP 127.0.0.1:PORT (msv-bridge), never waiting")
+    p.add_argument("--system-id", type=int, default=VESSEL_SYSTEM_ID, help="MAVLink system id of the vessel (1..254)")
     return p
 
 
@@ -176,16 +194,20 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"msv-plant: {exc}", file=sys.stderr)
         return 2
+    if not 1 <= args.system_id <= 254:
+        print(f"msv-plant: --system-id {args.system_id}: must be 1..254", file=sys.stderr)
+        return 2
     try:
         link = UdpLink(args.port, args.autopilot_port, Tlog(args.tlog) if args.tlog else None)
     except OSError as exc:
         print(f"msv-plant: {exc}", file=sys.stderr)
         return 2
+    tap = Tap(args.tap) if args.tap else None
     if args.cpu is not None:
         os.sched_setaffinity(0, {args.cpu})
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
-    proc = PlantProcess(PlantNode(sc), link, sc.samples, sc.sensor_period,
-                        args.watchdog_timeout or sc.link.watchdog_timeout, 1.0 / sc.link.heartbeat_rate)
+    proc = PlantProcess(PlantNode(sc, args.system_id), link, sc.samples, sc.sensor_period,
+                        args.watchdog_timeout or sc.link.watchdog_timeout, 1.0 / sc.link.heartbeat_rate, tap)
     print(f"READY {link.port}", flush=True)
     try:
         t0 = time.perf_counter()
@@ -195,6 +217,8 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         proc.save(Path(args.out))
         link.close()
+        if tap:
+            tap.close()
     return 0
 
 

@@ -1,0 +1,107 @@
+"""The autopilot's parameter table: every field of the parameter dataclasses as one MAVLink parameter.
+
+Ids are a group prefix plus the upper-cased field name (``BS_K11``, ``NN_N_U``, ``ET_H1_U``,
+``LOS_KP_U``; at most 16 characters). The table is fixed at start: its order and count never
+change, so ``param_index`` is stable. Values are float32 on the wire (MAV_PARAM_TYPE_REAL32
+for every parameter, integer fields included: every ground station reads those alike);
+an integer field accepts only integral values.
+
+A write is validated by rebuilding the whole dataclass (range and cross-field checks of
+``autopilot.params``); a refused write leaves the table unchanged and says why.
+
+``python3 -m autopilot.parameters`` prints the Markdown table of docs/ground-station.md.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+from autopilot.params import BacksteppingGains, LosPidParams, RbfParams, TriggerParams
+
+# (group, prefix, dataclass): group is the keyword of make_autopilot / Autopilot.retune
+GROUPS = (("gains", "BS_", BacksteppingGains), ("rbf", "NN_", RbfParams),
+          ("trigger", "ET_", TriggerParams), ("los_pid", "LOS_", LosPidParams))
+PARAM_ID_LEN = 16
+
+
+@dataclass(frozen=True)
+class Param:
+    param_id: str
+    group: str
+    name: str  # field name in the dataclass
+    unit: str
+    min: float
+    max: float
+    min_exclusive: bool
+    integer: bool
+    doc: str
+
+
+def _params() -> tuple[Param, ...]:
+    out = []
+    for group, prefix, cls in GROUPS:
+        for f in dataclasses.fields(cls):
+            m = f.metadata
+            out.append(Param(prefix + f.name.upper(), group, f.name, m["unit"], m["min"], m["max"],
+                             bool(m.get("min_exclusive")), isinstance(f.default, int), m["doc"]))
+    ids = [p.param_id for p in out]
+    assert len(set(ids)) == len(ids) and max(map(len, ids)) <= PARAM_ID_LEN
+    return tuple(out)
+
+
+PARAMS = _params()
+INDEX = {p.param_id: i for i, p in enumerate(PARAMS)}
+
+
+class ParameterTable:
+    """Current values of every parameter group; ``set`` validates and replaces a group."""
+
+    def __init__(self, gains: BacksteppingGains, rbf: RbfParams, trigger: TriggerParams, los_pid: LosPidParams):
+        self.groups = {"gains": gains, "rbf": rbf, "trigger": trigger, "los_pid": los_pid}
+        self.writes = 0
+        self.refused = 0
+
+    def __len__(self) -> int:
+        return len(PARAMS)
+
+    def value(self, index: int) -> float:
+        p = PARAMS[index]
+        return float(getattr(self.groups[p.group], p.name))
+
+    def set(self, param_id: str, value: float) -> str | None:
+        """Write one parameter; None on success, else the reason it was refused."""
+        index = INDEX.get(param_id)
+        if index is None:
+            self.refused += 1
+            return f"unknown parameter {param_id!r}"
+        p = PARAMS[index]
+        if p.integer:
+            if value != int(value):
+                self.refused += 1
+                return f"{param_id} takes whole numbers, got {value:g}"
+            value = int(value)
+        try:
+            new = dataclasses.replace(self.groups[p.group], **{p.name: value})
+        except ValueError as exc:
+            self.refused += 1
+            return f"{param_id} = {value:g} refused: {str(exc).split(': ', 1)[-1]}"
+        self.groups[p.group] = new
+        self.writes += 1
+        return None
+
+
+def markdown() -> str:
+    """The parameter table of docs/ground-station.md (ids, defaults, ranges, units, meaning)."""
+    rows = ["| parameter | default | range | unit | meaning |", "|---|---|---|---|---|"]
+    defaults = ParameterTable(BacksteppingGains(), RbfParams(), TriggerParams(), LosPidParams())
+    for i, p in enumerate(PARAMS):
+        lo = "(" if p.min_exclusive else "["
+        rng = f"{lo}{p.min:g}, {p.max:g}]" + (" integer" if p.integer else "")
+        doc = p.doc.replace("|", "\\|")
+        unit = p.unit.replace("|", "\\|")
+        rows.append(f"| `{p.param_id}` | {defaults.value(i):g} | {rng} | {unit} | {doc} |")
+    return "\n".join(rows) + "\n"
+
+
+if __name__ == "__main__":
+    print(markdown(), end="")

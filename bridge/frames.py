@@ -1,0 +1,107 @@
+"""MAVLink 2 framing of the link's hot messages, packed and parsed in one pass.
+
+pymavlink builds a message object field by field and trims and checksums in Python
+loops: about 10 us to pack and 8-20 us to parse an ODOMETRY frame here, more than the
+plant step and the controller together. The HIL link sends three kinds of frame
+thousands of times a second, so `Frames` packs and parses exactly those kinds, taking
+the struct layout, the field order, the CRC extra and the trimming rule from
+pymavlink's own message classes, and hands back pymavlink message objects. The bytes
+are identical to pymavlink's (tests/test_frames.py checks on random messages); anything
+else (other message ids, signed frames or a codec that checks signatures, a datagram
+that is not a run of whole, valid frames) is left to pymavlink, which also counts why
+a datagram was rejected. The field meanings stay in `bridge.wire`.
+"""
+from __future__ import annotations
+
+import struct
+from itertools import accumulate
+
+from fastcrc.crc16 import mcrf4xx
+from pymavlink.dialects.v20.common import MAVLink_header
+
+MAGIC_V2 = 0xFD
+HEADER_LEN = 10
+CRC_LEN = 2
+_HEADER = struct.Struct("<BBBBBBBHB")  # magic, len, incompat, compat, seq, sys, comp, id low 16, id high 8
+_CRC = struct.Struct("<H")
+
+
+class _Kind:
+    """One message class: its wire layout, read off the pymavlink class."""
+
+    def __init__(self, cls):
+        if "s" in cls.unpacker.format:
+            raise ValueError(f"{cls.msgname}: char[] fields are left to pymavlink")
+        self.cls = cls
+        self.id = cls.id
+        self.unpacker = cls.unpacker
+        self.size = cls.unpacker.size
+        self.crc_extra = bytes((cls.crc_extra,))
+        starts = [0, *accumulate(cls.lengths)][:-1]  # wire position -> first struct slot
+        # declared field i sits at wire position cls.orders[i]
+        self.read = [(starts[w], cls.lengths[w]) for w in cls.orders]
+        declared_at = {w: i for i, w in enumerate(cls.orders)}
+        self.write = [(declared_at[w], cls.lengths[w]) for w in range(len(cls.orders))]
+
+    def payload(self, fields) -> bytes:
+        flat = []
+        for i, n in self.write:
+            if n == 1:
+                flat.append(fields[i])
+            else:
+                flat.extend(fields[i])
+        body = self.unpacker.pack(*flat).rstrip(b"\0")  # MAVLink 2 drops trailing zeros ...
+        return body or b"\0"  # ... but keeps one byte
+
+    def fields(self, body: bytes) -> list:
+        t = self.unpacker.unpack(body + bytes(self.size - len(body)) if len(body) < self.size else body[:self.size])
+        return [t[s] if n == 1 else list(t[s:s + n]) for s, n in self.read]
+
+
+class Frames:
+    """Pack and parse frames of `classes` for the pymavlink `mav` whose seq and ids it uses."""
+
+    def __init__(self, mav, classes):
+        self.mav = mav
+        self.kinds = {cls.id: _Kind(cls) for cls in classes}
+
+    def pack(self, cls, *fields) -> bytes:
+        """One frame of message `cls` with `fields` in declared order (as `<msg>_encode` takes them)."""
+        mav = self.mav
+        seq = mav.seq
+        mav.seq = (seq + 1) % 256
+        if mav.signing.sign_outgoing:
+            return cls(*fields).pack(mav)  # pymavlink signs
+        kind = self.kinds[cls.id]
+        body = kind.payload(fields)
+        head = _HEADER.pack(MAGIC_V2, len(body), 0, 0, seq, mav.srcSystem, mav.srcComponent,
+                            kind.id & 0xFFFF, kind.id >> 16)
+        frame = head + body
+        return frame + _CRC.pack(mcrf4xx(frame[1:] + kind.crc_extra))
+
+    def parse(self, datagram: bytes) -> list | None:
+        """The messages of a datagram made only of whole, valid, unsigned frames of our
+        kinds; None for anything else (the caller hands it to pymavlink)."""
+        if self.mav.signing.secret_key is not None:
+            return None
+        out, pos, end = [], 0, len(datagram)
+        while pos < end:
+            if end - pos < HEADER_LEN + CRC_LEN:
+                return None
+            magic, mlen, incompat, compat, seq, sysid, compid, id_low, id_high = _HEADER.unpack_from(datagram, pos)
+            kind = self.kinds.get(id_low | (id_high << 16))
+            stop = pos + HEADER_LEN + mlen
+            if magic != MAGIC_V2 or incompat != 0 or kind is None or stop + CRC_LEN > end:
+                return None
+            frame = datagram[pos:stop + CRC_LEN]
+            crc = _CRC.unpack_from(datagram, stop)[0]
+            if crc != mcrf4xx(frame[1:-CRC_LEN] + kind.crc_extra):
+                return None
+            m = kind.cls(*kind.fields(frame[HEADER_LEN:-CRC_LEN]))
+            m._msgbuf = bytearray(frame)
+            m._payload = frame[6:-CRC_LEN]  # as pymavlink sets it
+            m._crc = crc
+            m._header = MAVLink_header(kind.id, incompat, compat, mlen, seq, sysid, compid)
+            out.append(m)
+            pos = stop + CRC_LEN
+        return out

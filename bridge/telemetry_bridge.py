@@ -1,0 +1,236 @@
+"""`msv-bridge`: the vessels' MAVLink telemetry published to zenoh.
+
+It binds a UDP port on 127.0.0.1 and takes whatever MAVLink the vessels send there
+(the plant's tap: telemetry, applied set-points, watchdog changes; the autopilot's
+ground-station stream: heartbeats, tracking errors, status texts). A receive thread
+puts each datagram in a bounded drop-oldest queue (drops counted), so a slow or stalled
+zenoh side never holds up the senders; the main thread decodes (`bridge.wire.
+telemetry_sample`) and publishes each frame as JSON under `msv/<system_id>/<kind>`,
+with a per-key sequence number, and optionally the raw frame under
+`msv-raw/<system_id>/<MESSAGE>`. A queryable answers gets on `msv/**` with the latest
+sample of each key. Every second, and once more at exit, its counters go out under
+`msv-bridge/<name>/stats`. docs/telemetry.md is the contract.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import signal
+import socket
+import sys
+import threading
+import time
+from collections import Counter, deque
+from pathlib import Path
+
+import zenoh
+
+from bridge.config import ConfigError
+from bridge.link import LOOPBACK
+from bridge.wire import Codec, telemetry_sample
+from bridge.zenoh_session import add_options, open_session
+
+JSON = zenoh.Encoding.APPLICATION_JSON
+RAW = zenoh.Encoding.APPLICATION_OCTET_STREAM
+LOGGER_TOKENS = "msv-log/**"  # each msv-log declares msv-log/<name> once it is subscribed
+STATS_PERIOD_S = 1.0
+
+
+class DropOldestQueue:
+    """Bounded FIFO between a producer thread and a consumer thread: a full queue drops
+    its oldest item (counted in `dropped`); `put` never waits."""
+
+    def __init__(self, capacity: int):
+        self.items: deque = deque(maxlen=capacity)
+        self.dropped = 0
+        self.high_water = 0
+        self._ready = threading.Event()
+
+    def put(self, item) -> None:
+        items = self.items
+        if len(items) == items.maxlen:
+            self.dropped += 1
+        items.append(item)
+        self.high_water = max(self.high_water, len(items))
+        self._ready.set()
+
+    def take_all(self, timeout: float) -> list:
+        """Everything queued, waiting at most `timeout` seconds for the first item."""
+        self._ready.wait(timeout)
+        self._ready.clear()
+        out, pop = [], self.items.popleft
+        while True:
+            try:
+                out.append(pop())
+            except IndexError:
+                return out
+
+
+class TelemetryBridge:
+    """Decodes datagrams and publishes their frames; answers queries with the latest samples."""
+
+    def __init__(self, session: zenoh.Session, name: str = "main", raw: bool = False):
+        self.session = session
+        self.raw = raw
+        self.stats_key = f"msv-bridge/{name}/stats"
+        self.codec = Codec(0, 0)  # decoding only
+        self.latest: dict[str, bytes] = {}
+        self.seq: Counter[str] = Counter()  # next sequence number per key = samples published
+        self.refused: Counter[str] = Counter()  # valid frames not published, by cause
+        self.ignored: Counter[str] = Counter()  # frames that are not telemetry, by message
+        self.datagrams = 0
+        self.stats_seq = 0
+        self._publishers: dict[str, zenoh.Publisher] = {}
+        self.queryable = session.declare_queryable("msv/**", self._answer)
+
+    def _publisher(self, key: str, encoding: zenoh.Encoding) -> zenoh.Publisher:
+        pub = self._publishers.get(key)
+        if pub is None:
+            priority = zenoh.Priority.DATA_HIGH if key.endswith("/event") else zenoh.Priority.DATA
+            pub = self._publishers[key] = self.session.declare_publisher(
+                key, encoding=encoding, congestion_control=zenoh.CongestionControl.DROP, priority=priority)
+        return pub
+
+    def publish(self, t_wall: float, datagram: bytes) -> None:
+        self.datagrams += 1
+        for m in self.codec.decode(datagram):
+            sample = telemetry_sample(m)
+            if sample is None:
+                self.ignored[m.get_type()] += 1
+                continue
+            kind, fields = sample
+            sysid = m.get_srcSystem()
+            key = f"msv/{sysid}/{kind}"
+            seq = self.seq[key]
+            try:
+                zenoh.KeyExpr(key)
+                payload = json.dumps({"seq": seq, "sysid": sysid, "compid": m.get_srcComponent(),
+                                      "msg": m.get_type(), "t_wall": t_wall, "t_sim": None, **fields},
+                                     allow_nan=False).encode()
+            except ValueError:
+                self.refused["non-finite value"] += 1
+                continue
+            except zenoh.ZError:
+                self.refused["name not usable in a key"] += 1
+                continue
+            self.seq[key] = seq + 1
+            self.latest[key] = payload
+            self._publisher(key, JSON).put(payload)
+            if self.raw:
+                self._publisher(f"msv-raw/{sysid}/{m.get_type()}", RAW).put(m.get_msgbuf())
+
+    def _answer(self, query: zenoh.Query) -> None:
+        for key, payload in list(self.latest.items()):
+            if query.key_expr.intersects(zenoh.KeyExpr(key)):
+                query.reply(key, payload, encoding=JSON)
+        query.drop()
+
+    def stats(self, queue: DropOldestQueue, final: bool = False) -> dict:
+        return {"seq": self.stats_seq, "t_wall": time.time(), "final": final, "datagrams": self.datagrams,
+                "dropped": queue.dropped, "queue_high_water": queue.high_water, "queue_capacity": queue.items.maxlen,
+                "published": dict(self.seq), "rejected": dict(self.codec.rejected), "refused": dict(self.refused),
+                "ignored": dict(self.ignored)}
+
+    def put_stats(self, queue: DropOldestQueue, final: bool = False) -> dict:
+        s = self.stats(queue, final)
+        self.session.put(self.stats_key, json.dumps(s), encoding=JSON, priority=zenoh.Priority.DATA_HIGH,
+                         congestion_control=zenoh.CongestionControl.BLOCK if final else zenoh.CongestionControl.DROP)
+        self.stats_seq += 1
+        return s
+
+
+def receive(sock: socket.socket, queue: DropOldestQueue, stopping: threading.Event) -> None:
+    """The receive thread: datagrams, stamped with the wall clock, into the queue."""
+    sock.settimeout(0.2)
+    while not stopping.is_set():
+        try:
+            data = sock.recv(65535)
+        except (TimeoutError, OSError):
+            continue
+        queue.put((time.time(), data))
+
+
+def await_loggers(session: zenoh.Session, n: int, timeout: float) -> int:
+    """Block until `n` msv-log processes have declared their liveliness tokens (each does
+    so after its subscriber, so the bridge then knows their subscriptions)."""
+    alive: set[str] = set()
+    changed = threading.Condition()
+
+    def seen(sample: zenoh.Sample) -> None:
+        with changed:
+            (alive.add if sample.kind == zenoh.SampleKind.PUT else alive.discard)(str(sample.key_expr))
+            changed.notify_all()
+
+    with session.liveliness().declare_subscriber(LOGGER_TOKENS, seen, history=True):
+        with changed:
+            changed.wait_for(lambda: len(alive) >= n, timeout)
+            return len(alive)
+
+
+def parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="msv-bridge", description="publish the vessels' MAVLink telemetry to zenoh")
+    p.add_argument("--port", type=int, default=0, help="UDP port to bind on 127.0.0.1 for the vessels' frames (0: any)")
+    p.add_argument("--name", default="main", help="this bridge's name in msv-bridge/<name>/stats")
+    p.add_argument("--queue", type=int, default=4096, help="datagrams held between receive and publish (drop-oldest)")
+    p.add_argument("--raw", action="store_true", help="also publish each raw frame under msv-raw/<sysid>/<MESSAGE>")
+    p.add_argument("--await-loggers", type=int, default=0, metavar="N",
+                   help="after READY, wait for N msv-log processes to subscribe, then print LOGGERS N")
+    p.add_argument("--stats", help="write the final counters to this JSON file")
+    add_options(p)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    if args.queue < 1 or args.await_loggers < 0:
+        print("msv-bridge: --queue must be at least 1 and --await-loggers at least 0", file=sys.stderr)
+        return 2
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 21)
+    try:
+        sock.bind((LOOPBACK, args.port))
+        session = open_session(args)
+    except (OSError, ConfigError) as exc:
+        print(f"msv-bridge: {exc}", file=sys.stderr)
+        sock.close()
+        return 2
+    stopping = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stopping.set())
+    signal.signal(signal.SIGINT, lambda *_: stopping.set())
+    queue = DropOldestQueue(args.queue)
+    receiver = threading.Thread(target=receive, args=(sock, queue, stopping), daemon=True)
+    try:
+        bridge = TelemetryBridge(session, args.name, args.raw)
+        receiver.start()
+        print(f"READY {sock.getsockname()[1]}", flush=True)
+        if args.await_loggers:
+            n = await_loggers(session, args.await_loggers, timeout=20.0)
+            if n < args.await_loggers:
+                print(f"msv-bridge: only {n} of {args.await_loggers} loggers subscribed within 20 s", file=sys.stderr)
+                return 1
+            print(f"LOGGERS {n}", flush=True)
+        next_stats = time.monotonic() + STATS_PERIOD_S
+        while not stopping.is_set():
+            for t_wall, datagram in queue.take_all(max(0.0, next_stats - time.monotonic())):
+                bridge.publish(t_wall, datagram)
+            if time.monotonic() >= next_stats:
+                bridge.put_stats(queue)
+                next_stats += STATS_PERIOD_S
+        receiver.join()
+        for t_wall, datagram in queue.take_all(0.0):
+            bridge.publish(t_wall, datagram)
+        final = bridge.put_stats(queue, final=True)
+        if args.stats:
+            Path(args.stats).write_text(json.dumps(final, indent=2))
+        print("SUMMARY " + json.dumps(final), flush=True)
+        if queue.dropped:
+            print(f"msv-bridge: {queue.dropped} datagrams dropped (queue of {args.queue} full)", file=sys.stderr)
+    finally:
+        stopping.set()
+        session.close()
+        sock.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
