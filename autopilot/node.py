@@ -8,8 +8,10 @@ from __future__ import annotations
 
 import math
 
+from autopilot.parameters import ParameterTable
 from autopilot.reference import make_reference
 from autopilot.variants import Autopilot, make_autopilot
+from autopilot.vehicle import Vehicle
 from bridge.record import Recorder
 from bridge.scenario import Scenario
 from bridge.wire import (AUTOPILOT_COMPONENT, MSG_HEARTBEAT, MSG_ODOMETRY, VESSEL_SYSTEM_ID, Codec,
@@ -19,14 +21,21 @@ SIGNALS = ("x_r", "y_r", "psi_star", "u_star", "r_star", "x_e", "y_e", "psi_e", 
 # an older sample within this of the newest is a late copy (refused); further back, or after
 # the failsafe, the plant restarted
 REORDER_WINDOW_USEC = 1_000_000
+DEFAULT_MISSION_SPEED = 0.2  # m/s along a mission or to a guided target
 COLUMNS = ("t", "omega_u", "omega_r", "held_u", "held_r", "fired_u", "fired_r") + SIGNALS
 
 
-def build_autopilot(scenario: Scenario, variant: str) -> Autopilot:
+def scenario_reference(scenario: Scenario):
     ref = dict(scenario.reference)
-    reference = make_reference(ref.pop("kind"), **ref)
-    return make_autopilot(variant, reference, gains=scenario.gains, rbf=scenario.rbf,
-                          trigger=scenario.trigger, los_pid=scenario.los_pid,
+    return make_reference(ref.pop("kind"), **ref)
+
+
+def build_autopilot(scenario: Scenario, variant: str, reference=None,
+                    parameters: ParameterTable | None = None) -> Autopilot:
+    """A fresh controller for ``scenario`` (its reference and parameters unless given)."""
+    groups = parameters.groups if parameters is not None else dict(
+        gains=scenario.gains, rbf=scenario.rbf, trigger=scenario.trigger, los_pid=scenario.los_pid)
+    return make_autopilot(variant, reference or scenario_reference(scenario), **groups,
                           bounds_u=scenario.bounds_u, bounds_r=scenario.bounds_r)
 
 
@@ -34,15 +43,18 @@ class AutopilotNode:
     """Runs one controller variant on the telemetry it is sent."""
 
     def __init__(self, scenario: Scenario, variant: str, lockstep: bool,
-                 system_id: int = VESSEL_SYSTEM_ID):
+                 system_id: int = VESSEL_SYSTEM_ID, vehicle: Vehicle | None = None):
         self.scenario = scenario
+        self.parameters = ParameterTable(scenario.gains, scenario.rbf, scenario.trigger, scenario.los_pid)
+        self.vehicle = vehicle or Vehicle(scenario_reference(scenario), DEFAULT_MISSION_SPEED)
         self.variant = variant
         self.lockstep = lockstep
         self.system_id = system_id
         self.scale_u = phi_scale(scenario.bounds_u)
         self.scale_r = phi_scale(scenario.bounds_r)
         self.codec = Codec(system_id, AUTOPILOT_COMPONENT)
-        self.autopilot = build_autopilot(scenario, variant)
+        self.autopilot = build_autopilot(scenario, variant, self.vehicle.reference, self.parameters)
+        self.zeroed = False  # inactive (disarmed, MANUAL) and the zero set-point sent
         self.log = Recorder(COLUMNS)
         self.last_usec = -1
         self.setpoints_sent = 0
@@ -81,12 +93,19 @@ class AutopilotNode:
                 self.refused["stale telemetry"] += 1  # a late or duplicated copy of an older sample
                 return []
             self.restarts += 1  # the plant restarted: start the controller afresh
-            self.autopilot = build_autopilot(self.scenario, self.variant)
+            self.autopilot = build_autopilot(self.scenario, self.variant, self.vehicle.reference, self.parameters)
         self.last_usec = tel.time_usec
         self.peer_lost = False
         self.telemetry_received += 1
         ap = self.autopilot
         t = tel.time_usec * 1e-6
+        vehicle = self.vehicle
+        vehicle.observe(t, tel.state)
+        if not vehicle.active:
+            return self._idle(tel.time_usec)
+        self.zeroed = False
+        if ap.controller.reference is not vehicle.reference:
+            ap.controller.reference = vehicle.reference
         command = ap.step(t, tel.state)
         s = ap.controller.signals
         self.log.add((t, *ap.omega, *ap.held, ap.fired_u, ap.fired_r,
@@ -97,11 +116,30 @@ class AutopilotNode:
                                            self.scale_u, self.scale_r, self.lockstep))
             self.setpoints_sent += 1
             self.last_setpoint_usec = tel.time_usec
+        return self._answer(tel.time_usec, out)
+
+    def _idle(self, time_usec: int) -> list[bytes]:
+        """Disarmed or MANUAL: one zero set-point, then nothing but acknowledgements."""
+        out = []
+        if not self.zeroed:
+            out.append(self.codec.setpoint(time_usec, 0.0, 0.0, self.scale_u, self.scale_r, self.lockstep))
+            self.setpoints_sent += 1
+            self.last_setpoint_usec = time_usec
+            self.autopilot.held = (0.0, 0.0)  # what the actuators hold: the triggers compare against it
+            self.zeroed = True
+        return self._answer(time_usec, out)
+
+    def _answer(self, time_usec: int, out: list[bytes]) -> list[bytes]:
         if self.lockstep:
-            out.append(self.codec.step_ack(tel.time_usec, self.last_setpoint_usec))
+            out.append(self.codec.step_ack(time_usec, self.last_setpoint_usec))
             self.acks_sent += 1
         self.last_replies = out
         return out
+
+    def apply_parameters(self, rebuild_networks: bool) -> None:
+        """The parameter table's values take effect from the next control step."""
+        g = self.parameters.groups
+        self.autopilot.retune(g["gains"], g["rbf"] if rebuild_networks else None, g["trigger"], g["los_pid"])
 
     def failsafe_setpoint(self) -> bytes:
         """A zero command, newer than anything sent (telemetry lost: stop the boat)."""

@@ -26,14 +26,15 @@ TABLE_KEYS = ("rms_position_error_m", "max_position_error_m", "final_position_er
               "mean_inter_event_s", "max_abs_tau_u_N", "max_abs_tau_r_Nm", "saturated_fraction", "steps_per_s")
 
 
-def execute(sc, controller: str, transport: str, clock: str, out: Path | None = None) -> RunResult:
+def execute(sc, controller: str, transport: str, clock: str, out: Path | None = None,
+            vessels: int = 1, telemetry: bool = True) -> RunResult:
     progress = Progress(f"{sc.name}/{controller} ({transport})")
     if transport == "inprocess":
         from bridge import inprocess
         result = inprocess.run(sc, controller, progress)
     else:
         from bridge import launch
-        result = launch.run(sc, controller, clock, out, progress)
+        result = launch.run(sc, controller, clock, out, progress, vessels=vessels, telemetry=telemetry)
     progress.done(f"in {result.wall_time_s:.2f} s")
     return result
 
@@ -48,9 +49,11 @@ def cmd_run(args) -> int:
     sc = scenarios.load(args.scenario)
     if args.duration is not None:
         sc = sc.with_duration(args.duration)
+    if args.vessels < 1 or (args.vessels > 1 and args.transport != "mavlink"):
+        raise ConfigError(f"--vessels {args.vessels}: a fleet needs at least 1 vessel and --transport mavlink")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    main = execute(sc, args.controller, args.transport, args.clock, out)
+    main = execute(sc, args.controller, args.transport, args.clock, out, args.vessels, not args.no_telemetry)
     m = _save(main, out)
     runs = [main]
     if args.compare != "none" and args.compare != args.controller:
@@ -68,6 +71,10 @@ def cmd_run(args) -> int:
     print(f"  figures:  {out / 'figures'} ({len(figs)} PNG)")
     for log in sorted(out.glob("*.tlog")):
         print(f"  log:      {log}")
+    if "telemetry" in main.counts:
+        t = main.counts["telemetry"]
+        print(f"  telemetry: {out / 'telemetry'} ({t['samples']} zenoh samples over {len(t['keys'])} keys, "
+              f"{t['gaps']} missing; {args.vessels} vessel{'s' if args.vessels > 1 else ''})")
     return 0
 
 
@@ -135,6 +142,9 @@ def parser() -> argparse.ArgumentParser:
     r = sub.add_parser("run", help="run one scenario end to end")
     common(r, "paper")
     r.add_argument("--controller", choices=VARIANTS, default="paper")
+    r.add_argument("--vessels", type=int, default=1, help="run N plant/autopilot pairs, system ids 1..N (mavlink)")
+    r.add_argument("--no-telemetry", action="store_true",
+                   help="do not start msv-bridge and msv-log (zenoh telemetry into DIR/telemetry)")
     r.add_argument("--compare", choices=VARIANTS + ("none",), default=COMPARISON,
                    help="second controller overlaid in the figures (default no-sat-comp; 'none' to skip)")
     r.set_defaults(func=cmd_run)

@@ -70,9 +70,9 @@ class Frames:
         mav = self.mav
         seq = mav.seq
         mav.seq = (seq + 1) % 256
-        if mav.signing.sign_outgoing:
-            return cls(*fields).pack(mav)  # pymavlink signs
-        kind = self.kinds[cls.id]
+        kind = self.kinds.get(cls.id)
+        if kind is None or mav.signing.sign_outgoing:
+            return cls(*fields).pack(mav)  # not ours, or signed: pymavlink packs (and signs)
         body = kind.payload(fields)
         head = _HEADER.pack(MAGIC_V2, len(body), 0, 0, seq, mav.srcSystem, mav.srcComponent,
                             kind.id & 0xFFFF, kind.id >> 16)
@@ -82,7 +82,7 @@ class Frames:
     def parse(self, datagram: bytes) -> list | None:
         """The messages of a datagram made only of whole, valid, unsigned frames of our
         kinds; None for anything else (the caller hands it to pymavlink)."""
-        if self.mav.signing.secret_key is not None:
+        if not self.kinds or self.mav.signing.secret_key is not None:
             return None
         out, pos, end = [], 0, len(datagram)
         while pos < end:

@@ -3,6 +3,13 @@ separate processes on 127.0.0.1 with free ports, and gather what they recorded.
 
 Every process it starts is stopped by it, by process id, on success, on failure and on
 Ctrl-C (`Children`).
+
+With telemetry (the default) it first starts `msv-bridge` (listening on a free
+tcp/127.0.0.1 port) and one `msv-log` recording to DIR/telemetry, waits until the
+bridge knows the logger's subscription, and gives every plant `--tap` to the bridge;
+after the run it stops the bridge, waits for the logger to see the bridge's final
+counters, then stops the logger. `vessels` > 1 runs that many plant/autopilot pairs,
+system ids 1..N, vessel k > 1 recording under DIR/vessel-k.
 """
 from __future__ import annotations
 
@@ -11,13 +18,14 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
-from bridge.link import free_udp_ports
+from bridge.link import free_tcp_ports, free_udp_ports
 from bridge.record import load
 from bridge.results import RunResult
 from bridge.scenario import Scenario
@@ -73,38 +81,108 @@ def wait_ready(p: subprocess.Popen, name: str) -> int:
     raise LaunchError(f"{name} not ready after {START_TIMEOUT_S:g} s")
 
 
+def wait_line(p: subprocess.Popen, prefix: str, timeout: float = START_TIMEOUT_S) -> str | None:
+    """The child's next stdout line starting with `prefix`, or None after `timeout` s or at its exit."""
+    found: list[str] = []
+
+    def read():
+        for line in p.stdout:
+            if line.startswith(prefix):
+                found.append(line)
+                return
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    reader.join(timeout)
+    return found[0] if found else None
+
+
+def start_telemetry(kids: Children, out: Path) -> tuple[subprocess.Popen, subprocess.Popen, int]:
+    """msv-bridge and one msv-log on a free loopback endpoint; returns them and the bridge's UDP port."""
+    endpoint = f"tcp/127.0.0.1:{free_tcp_ports(1)[0]}"
+    (out / "telemetry").mkdir(parents=True, exist_ok=True)
+    bridge = kids.start(["bridge.telemetry_bridge", "--listen", endpoint, "--await-loggers", "1",
+                         "--stats", str(out / "telemetry" / "bridge.json")])
+    tap_port = wait_ready(bridge, "msv-bridge")
+    logger = kids.start(["bridge.telemetry_log", "--connect", endpoint, "--out", str(out / "telemetry")])
+    if wait_line(logger, "READY") is None or wait_line(bridge, "LOGGERS") is None:
+        raise LaunchError("msv-bridge did not see the logger subscribe")
+    return bridge, logger, tap_port
+
+
+def stop_telemetry(kids: Children, bridge: subprocess.Popen, logger: subprocess.Popen, out: Path) -> dict:
+    """Stop the bridge, let the logger record its final counters, stop the logger; its summary."""
+    kids.stop(bridge)
+    if bridge.returncode != 0 or wait_line(logger, "BRIDGE FINAL", 10.0) is None:
+        raise LaunchError(f"msv-bridge ended with status {bridge.returncode} before its final counters reached the logger")
+    kids.stop(logger)
+    return json.loads((out / "telemetry" / "telemetry-summary.json").read_text())
+
+
 def process_args(sc: Scenario) -> list[str]:
     return ["--scenario", sc.file, "--duration", repr(sc.duration)]
 
 
+def vessel_dir(out: Path, system_id: int) -> Path:
+    """Where vessel `system_id` leaves its records and .tlog: DIR for vessel 1, DIR/vessel-k for the others."""
+    return out if system_id == 1 else out / f"vessel-{system_id}"
+
+
 def run(sc: Scenario, controller: str, clock: str, out: Path,
-        progress: Callable[[float], None] | None = None, cpus: tuple[int, int] | None = None) -> RunResult:
-    """Run `sc` with plant and autopilot as processes; `cpus` pins (plant, autopilot) to CPUs."""
+        progress: Callable[[float], None] | None = None, cpus: tuple[int, int] | None = None,
+        vessels: int = 1, telemetry: bool = True) -> RunResult:
+    """Run `sc` with plant and autopilot as processes; `cpus` pins (plant, autopilot) to CPUs.
+    Returns vessel 1's result; with telemetry, `counts.telemetry` holds the logger's summary."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     rec = out / "records"
-    plant_port, autopilot_port = free_udp_ports(2)
     with Children() as kids:
-        ap = kids.start(["autopilot.process", *process_args(sc), "--controller", controller, "--clock", clock,
-                         "--port", str(autopilot_port), "--plant-port", str(plant_port), "--out", str(rec),
-                         *(("--cpu", str(cpus[1])) if cpus else ())])
-        wait_ready(ap, "msv-autopilot")
+        tap = ()
+        if telemetry:
+            bridge, logger, tap_port = start_telemetry(kids, out)
+            tap = ("--tap", str(tap_port))
+        pairs = []
+        for system_id in range(1, vessels + 1):
+            plant_port, autopilot_port = free_udp_ports(2)
+            where = vessel_dir(out, system_id)
+            ap = kids.start(["autopilot.process", *process_args(sc), "--controller", controller, "--clock", clock,
+                             "--port", str(autopilot_port), "--plant-port", str(plant_port),
+                             "--out", str(where / "records"), "--system-id", str(system_id),
+                             *(("--cpu", str(cpus[1])) if cpus else ())])
+            wait_ready(ap, "msv-autopilot")
+            pairs.append((ap, plant_port, autopilot_port, where, system_id))
         t0 = time.perf_counter()
-        plant = kids.start(["plant_sim.process", *process_args(sc), "--clock", clock, "--port", str(plant_port),
-                            "--autopilot-port", str(autopilot_port), "--out", str(rec),
-                            "--tlog", str(out / "hil.tlog"), *(("--cpu", str(cpus[0])) if cpus else ())])
-        wait_ready(plant, "msv-plant")
-        for line in plant.stdout:
+        plants = []
+        for ap, plant_port, autopilot_port, where, system_id in pairs:
+            plants.append(kids.start(["plant_sim.process", *process_args(sc), "--clock", clock,
+                                      "--port", str(plant_port), "--autopilot-port", str(autopilot_port),
+                                      "--out", str(where / "records"), "--tlog", str(where / "hil.tlog"),
+                                      "--system-id", str(system_id), *tap,
+                                      *(("--cpu", str(cpus[0])) if cpus else ())]))
+        for plant in plants:
+            wait_ready(plant, "msv-plant")
+        for line in plants[0].stdout:
             if line.startswith("PROGRESS") and progress is not None:
                 k, n = map(int, line.split()[1:])
                 progress(k / n)
-        status = plant.wait()
+        statuses = [plant.wait() for plant in plants]
         wall = time.perf_counter() - t0
-        kids.stop(ap)
-        if status != 0:
-            raise LaunchError(f"msv-plant failed with status {status}")
-        if ap.returncode not in (0, -signal.SIGTERM):
-            raise LaunchError(f"msv-autopilot failed with status {ap.returncode}")
+        for ap, *_ in pairs:
+            kids.stop(ap)
+        if any(statuses):
+            raise LaunchError(f"msv-plant failed with status {max(statuses, key=abs)}")
+        for ap, *_ in pairs:
+            if ap.returncode not in (0, -signal.SIGTERM):
+                raise LaunchError(f"msv-autopilot failed with status {ap.returncode}")
+        log_summary = stop_telemetry(kids, bridge, logger, out) if telemetry else None
+    result = collect(sc, controller, clock, rec, wall)
+    if log_summary is not None:
+        result.counts["telemetry"] = log_summary
+    return result
+
+
+def collect(sc: Scenario, controller: str, clock: str, rec: Path, wall: float) -> RunResult:
+    """The run recorded in `rec` by msv-plant and msv-autopilot, with both ends' counters."""
     plant_info = json.loads((rec / "plant.json").read_text())
     ap_info = json.loads((rec / "autopilot.json").read_text())
     latency = np.load(rec / "latency_ns.npy") / 1e3

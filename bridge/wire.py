@@ -17,8 +17,10 @@ docs/interfaces.md is the contract this module implements.
 """
 from __future__ import annotations
 
+import hashlib
 import math
 import os
+import time
 from collections import Counter
 from dataclasses import dataclass
 
@@ -87,10 +89,11 @@ class Codec:
     truncated, unknown message id, bad signature, ...).
     """
 
-    def __init__(self, system_id: int, component_id: int):
+    def __init__(self, system_id: int, component_id: int, fast: bool = True):
         self.mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
         self.mav.robust_parsing = True
-        self.frames = Frames(self.mav, _HOT)  # the per-step frames, packed and parsed in one pass
+        # the per-step frames packed and parsed in one pass; fast=False: all through pymavlink
+        self.frames = Frames(self.mav, _HOT if fast else ())
         self.rejected: Counter[str] = Counter()
 
     # -- encoding -------------------------------------------------------------------
@@ -127,6 +130,17 @@ class Codec:
         frame = msg.pack(self.mav)
         self.mav.seq = (self.mav.seq + 1) % 256
         return frame
+
+    def sign(self, key: bytes, allow_unsigned: frozenset[int] = frozenset()) -> None:
+        """MAVLink 2 signing: sign every frame sent; accept only frames signed with `key`,
+        except unsigned ones whose message id is in `allow_unsigned`. Refused frames are
+        counted in `rejected` as "bad signature" (unsigned or wrongly signed)."""
+        signing = self.mav.signing
+        signing.secret_key = key
+        signing.sign_outgoing = True
+        signing.link_id = 0
+        signing.timestamp = int((time.time() - SIGNING_EPOCH_S) * 1e5)  # 10 us units, as mavutil does
+        signing.allow_unsigned_callback = (lambda mav, msg_id: msg_id in allow_unsigned) if allow_unsigned else None
 
     def statustext(self, text: str, severity: int) -> bytes:
         """STATUSTEXT (a state change said in words), cut to the frame's 50 characters."""
@@ -166,6 +180,23 @@ class Codec:
         if causes:
             self.rejected[causes[0]] += 1
         return good
+
+
+SIGNING_EPOCH_S = 1420070400  # 2015-01-01 UTC, the origin of MAVLink 2 signing timestamps
+
+
+def load_signing_key(path: str | os.PathLike) -> bytes:
+    """The 32-byte signing key of a key file: 64 hex digits, or else a passphrase whose
+    SHA-256 is the key (MAVProxy's `signing key PASSPHRASE` convention)."""
+    text = open(path, encoding="utf-8").read().strip()
+    if not text:
+        raise ValueError(f"signing key file {path} is empty")
+    try:
+        if len(text) == 64:
+            return bytes.fromhex(text)
+    except ValueError:
+        pass
+    return hashlib.sha256(text.encode()).digest()
 
 
 def _cause(reason: str) -> str:

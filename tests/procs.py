@@ -47,6 +47,15 @@ class Proc:
             if line is not None and text in line:
                 return line
 
+    def output(self, stream: str = "err") -> list[str]:
+        """Every line of `stream` ("out" or "err") up to the process's end (call after it ended)."""
+        ended = sum(1 for _, line in self.seen if line is None)
+        while ended < 2:
+            name, line = self.lines.get(timeout=10)
+            self.seen.append((name, line))
+            ended += line is None
+        return [line for name, line in self.seen if name == stream and line is not None]
+
     def kill9(self) -> None:
         if self.p.poll() is None:
             os.kill(self.pid, signal.SIGKILL)

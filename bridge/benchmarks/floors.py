@@ -2,8 +2,9 @@
 
 Two processes on 127.0.0.1 play ping-pong:
 - `udp`: a 60-byte datagram out, the same back (no encoding at all);
-- `mavlink`: an ODOMETRY frame out (pymavlink encode, decode at the far end), a TIMESYNC
-  frame back (encode, decode): the two messages of one lockstep step, with nothing else.
+- `pymavlink`: an ODOMETRY frame out (encoded and parsed by plain pymavlink), a TIMESYNC
+  frame back: the two messages of one lockstep step, with nothing else;
+- `frames`: the same two frames packed and parsed by `bridge.frames`, as the link does.
 
 Each ping carries the sender's `perf_counter_ns` (CLOCK_MONOTONIC, shared by processes
 on one machine), so the echo side also measures the one-way time.
@@ -40,7 +41,7 @@ def echo(mode: str, port: int, peer: int, cpu: int | None = None) -> None:
     s = _sock(port)
     dest = (LOOPBACK, peer)
     one_way = []
-    codec = Codec(1, AUTOPILOT_COMPONENT)
+    codec = Codec(1, AUTOPILOT_COMPONENT, fast=mode == "frames")
     s.sendto(b"R", dest)  # ready
     while True:
         data = s.recv(65535)
@@ -59,12 +60,17 @@ def echo(mode: str, port: int, peer: int, cpu: int | None = None) -> None:
     s.close()
 
 
+MODES = ("udp", "pymavlink", "frames")
+
+
 def pingpong(mode: str, n: int = 5000, warmup: int = 200, cpus: tuple[int, int] | None = None,
              period: float = 0.0) -> dict:
     """Round trips between two processes: rate, round-trip and one-way percentiles (µs).
     `cpus` pins (this side, echo side) to CPUs, as `launch.run` pins (plant, autopilot).
     `period` > 0 paces the pings (a real-time plant sends one per period and both sides
     sleep in between, which costs wake-up time that back-to-back pings do not pay)."""
+    if mode not in MODES:
+        raise ValueError(f"ping-pong mode {mode!r}: one of {MODES}")
     mine, theirs = free_udp_ports(2)
     s = _sock(mine)
     s.settimeout(10.0)
@@ -76,7 +82,7 @@ def pingpong(mode: str, n: int = 5000, warmup: int = 200, cpus: tuple[int, int] 
     try:
         s.recv(16)  # echo ready
         dest = (LOOPBACK, theirs)
-        codec = Codec(1, PLANT_COMPONENT)
+        codec = Codec(1, PLANT_COMPONENT, fast=mode == "frames")
         pad = b"\0" * (60 - _STAMP.size)
         rtt = np.empty(n + warmup, dtype=np.int64)
         t0 = None
@@ -114,5 +120,5 @@ if __name__ == "__main__":
     if len(sys.argv) > 1 and sys.argv[1] == "echo":
         echo(sys.argv[2], int(sys.argv[3]), int(sys.argv[4]), int(sys.argv[5]) if len(sys.argv) > 5 else None)
     else:
-        for mode in ("udp", "mavlink"):
+        for mode in ("udp", "pymavlink", "frames"):
             print(pingpong(mode))

@@ -66,16 +66,20 @@ def bench_loops(repeats: int, tmp: Path, quick: bool) -> dict:
                          "real_time_factor": _spread([s * sc.dt for s in sps_in]),
                          "direct_steps_per_s": _spread(direct)}}
     for label, cpus in (("unpinned", None), ("pinned_one_core", (0, 0))):
-        rates, floor_rates, rss = [], [], None
+        rates, rss = [], None
+        floor_rates = {"pymavlink": [], "frames": []}
         for i in range(repeats):
-            floor_rates.append(floors.pingpong("mavlink", n=2000 if quick else 5000, cpus=cpus)["rate_hz"])
+            for mode, got in floor_rates.items():
+                got.append(floors.pingpong(mode, n=2000 if quick else 5000, cpus=cpus)["rate_hz"])
             r = launch.run(ls, "paper", "lockstep", tmp / f"lock-{label}-{i}", cpus=cpus)
             rates.append(ls.samples / r.wall_time_s)
             rss = r.counts["peak_rss_kib"]
         out[f"lockstep_{label}"] = {
             "duration_s": ls.duration, "steps": ls.samples, "steps_per_s": _spread(rates),
-            "floor_pymavlink_pingpong_hz": _spread(floor_rates),
-            "ratio_to_floor": statistics.median(rates) / statistics.median(floor_rates),
+            "floor_pymavlink_pingpong_hz": _spread(floor_rates["pymavlink"]),
+            "floor_frames_pingpong_hz": _spread(floor_rates["frames"]),
+            "ratio_to_floor": statistics.median(rates) / statistics.median(floor_rates["pymavlink"]),
+            "ratio_to_frames_floor": statistics.median(rates) / statistics.median(floor_rates["frames"]),
             "real_time_factor": statistics.median(rates) * ls.dt, "peak_rss_kib": rss}
     return out
 
@@ -88,8 +92,8 @@ def bench_latency(tmp: Path, quick: bool) -> dict:
         out[label] = {"sensor_to_actuator_us": latency_summary(r.latency_us),
                       "overruns": r.counts["overruns"],
                       "floor_udp": floors.pingpong("udp", n=2000, cpus=cpus),
-                      "floor_pymavlink": floors.pingpong("mavlink", n=2000, cpus=cpus),
-                      "floor_pymavlink_paced": floors.pingpong("mavlink", n=300 if quick else 1000, cpus=cpus,
+                      "floor_pymavlink": floors.pingpong("pymavlink", n=2000, cpus=cpus),
+                      "floor_pymavlink_paced": floors.pingpong("pymavlink", n=300 if quick else 1000, cpus=cpus,
                                                                period=sc.sensor_period)}
     return out
 
@@ -167,21 +171,22 @@ def report(r: dict) -> str:
     loops = r["closed loops"]
     ip = loops["inprocess"]
     lines += ["", "## Closed loops", "",
-              "| loop | steps/s | spread | real-time factor | floor (same run) | ratio |",
-              "|---|---|---|---|---|---|",
+              "| loop | steps/s | spread | real-time factor | floor (same run) | ratio | same-frames floor | ratio |",
+              "|---|---|---|---|---|---|---|---|",
               f"| in-process, through the codec (`--transport inprocess`), {ip['duration_s']:g} s `paper` | "
               f"{ip['steps_per_s']['median']:.0f} | {ip['steps_per_s']['min']:.0f}-{ip['steps_per_s']['max']:.0f} | "
-              f"{ip['real_time_factor']['median']:.0f} | - | - |",
+              f"{ip['real_time_factor']['median']:.0f} | - | - | - | - |",
               f"| cores alone (plant and controller called directly, no codec) | "
               f"{ip['direct_steps_per_s']['median']:.0f} | {ip['direct_steps_per_s']['min']:.0f}-"
-              f"{ip['direct_steps_per_s']['max']:.0f} | {ip['direct_steps_per_s']['median'] * 0.01:.0f} | - | - |"]
+              f"{ip['direct_steps_per_s']['max']:.0f} | {ip['direct_steps_per_s']['median'] * 0.01:.0f} | - | - | - | - |"]
     for label in ("unpinned", "pinned_one_core"):
         v = loops[f"lockstep_{label}"]
-        fl = v["floor_pymavlink_pingpong_hz"]
+        fl, ff = v["floor_pymavlink_pingpong_hz"], v["floor_frames_pingpong_hz"]
         lines.append(f"| lockstep over MAVLink/UDP, {label}, {v['duration_s']:g} s | {v['steps_per_s']['median']:.0f} | "
                      f"{v['steps_per_s']['min']:.0f}-{v['steps_per_s']['max']:.0f} | {v['real_time_factor']:.0f} | "
                      f"pymavlink ping-pong ODOMETRY/TIMESYNC {fl['median']:.0f}/s ({fl['min']:.0f}-{fl['max']:.0f}) | "
-                     f"{v['ratio_to_floor']:.2f} |")
+                     f"{v['ratio_to_floor']:.2f} | `bridge.frames` ping-pong {ff['median']:.0f}/s | "
+                     f"{v['ratio_to_frames_floor']:.2f} |")
     lines += ["", "## Real-time sensor-to-actuator latency", "",
               "Telemetry sent by the plant to the set-point answering it arriving at the plant (a round trip "
               "through the autopilot), beside the bare round trips and one-way times of the floors.", "",

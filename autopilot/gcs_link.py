@@ -1,0 +1,83 @@
+"""The ground-station socket: one UDP socket on 127.0.0.1 that sends every frame to each
+configured endpoint (default 127.0.0.1:14550, where QGroundControl and MAVProxy listen)
+and to every peer that has written to it, and never waits.
+
+A send that fails (no listener, full buffer) is counted by cause, never raised: the
+control loop must not feel the ground station. Every frame sent or received is copied to
+the `.tlog` if one is given.
+"""
+from __future__ import annotations
+
+import socket
+from collections import Counter
+
+from bridge.link import LOOPBACK, LinkCounters, Tlog
+
+DEFAULT_ENDPOINT = (LOOPBACK, 14550)
+MAX_PEERS = 8  # learned peers (clients that wrote to us from elsewhere) kept
+MAX_BATCH = 64  # datagrams read per service, so a flood cannot hold up the control loop
+
+
+def parse_endpoint(text: str) -> tuple[str, int]:
+    """'HOST:PORT' or 'PORT' (host 127.0.0.1) -> (host, port); ValueError with the reason."""
+    host, _, port = text.rpartition(":")
+    try:
+        number = int(port)
+    except ValueError:
+        raise ValueError(f"ground-station endpoint {text!r}: expected HOST:PORT or PORT") from None
+    if not 0 < number < 65536:
+        raise ValueError(f"ground-station endpoint {text!r}: port must be 1..65535")
+    return host or LOOPBACK, number
+
+
+class GcsLink:
+    def __init__(self, endpoints: list[tuple[str, int]], port: int = 0, tlog: Tlog | None = None):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self.sock.bind((LOOPBACK, port))
+        except OSError as exc:
+            self.sock.close()
+            raise OSError(exc.errno, f"cannot bind UDP {LOOPBACK}:{port}: {exc.strerror} (port in use?)") from None
+        self.sock.setblocking(False)
+        self.port = self.sock.getsockname()[1]
+        self.endpoints = list(endpoints)
+        self.peers: list[tuple[str, int]] = []
+        self.counters = LinkCounters()
+        self.send_errors: Counter[str] = Counter()
+        self.tlog = tlog
+
+    def send(self, frame: bytes) -> None:
+        for dest in self.endpoints + self.peers:
+            try:
+                self.sock.sendto(frame, dest)
+            except OSError as exc:  # nobody listening (ECONNREFUSED), full buffer (EAGAIN), ...
+                self.send_errors[type(exc).__name__] += 1
+        self.counters.sent(frame)
+        if self.tlog:
+            self.tlog.write(frame)
+
+    def receive(self) -> list[bytes]:
+        """The datagrams waiting now (at most MAX_BATCH), without waiting."""
+        out = []
+        while len(out) < MAX_BATCH:
+            try:
+                data, addr = self.sock.recvfrom(65535)
+            except (BlockingIOError, ConnectionRefusedError, InterruptedError):
+                break
+            if addr not in self.endpoints and addr not in self.peers and len(self.peers) < MAX_PEERS:
+                self.peers.append(addr)
+            self.counters.received(data)
+            if self.tlog:
+                self.tlog.write(data)
+            out.append(data)
+        return out
+
+    def as_dict(self) -> dict:
+        return {"port": self.port, "endpoints": [f"{h}:{p}" for h, p in self.endpoints],
+                "peers": [f"{h}:{p}" for h, p in self.peers], "send_errors": dict(self.send_errors),
+                **self.counters.as_dict()}
+
+    def close(self) -> None:
+        self.sock.close()
+        if self.tlog:
+            self.tlog.close()

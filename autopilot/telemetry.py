@@ -1,0 +1,193 @@
+"""What the boat tells a ground station: HEARTBEAT and the telemetry streams, at rates.
+
+Rates are wall-clock (a ground station expects them so, also when lockstep runs faster
+than real time); the time stamps are the vehicle's clock, the simulated time of the last
+telemetry sample (``time_boot_ms``). Positions are local NED about the origin, which is
+also the home position; GLOBAL_POSITION_INT converts with ``autopilot.geodesy``.
+
+The applied set-point goes out as ACTUATOR_CONTROL_TARGET group 0: ``controls[0]`` the
+surge command and ``controls[1]`` the yaw command, each in -1..1 of its channel scale,
+exactly as on the plant link (docs/interfaces.md). NAMED_VALUE_FLOAT carries ``TRK_ERR``
+(distance to the reference, m), ``EVENTS_U``, ``EVENTS_R`` (trigger events per channel)
+and ``SETPOINTS`` (set-points sent to the plant).
+"""
+from __future__ import annotations
+
+import math
+
+from autopilot.geodesy import to_global
+from autopilot.vehicle import AUTO, GUIDED
+from bridge.wire import Codec, mavlink
+
+DEFAULT_RATES_HZ = {"HEARTBEAT": 1.0, "SYS_STATUS": 1.0, "ATTITUDE": 10.0, "LOCAL_POSITION_NED": 5.0,
+                    "GLOBAL_POSITION_INT": 5.0, "VFR_HUD": 4.0, "ACTUATOR_CONTROL_TARGET": 4.0,
+                    "NAMED_VALUE_FLOAT": 1.0, "HOME_POSITION": 0.2}
+STREAM_IDS = {name: getattr(mavlink, f"MAVLINK_MSG_ID_{name}") for name in DEFAULT_RATES_HZ}
+_SENSORS = (mavlink.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | mavlink.MAV_SYS_STATUS_SENSOR_YAW_POSITION
+            | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS)
+_VERSION = (0 << 24) | (1 << 16) | (0 << 8) | mavlink.FIRMWARE_VERSION_TYPE_DEV  # msv-hil 0.1.0
+CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+                | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT)
+
+
+def parse_rate(text: str) -> tuple[str, float]:
+    """'MESSAGE=HZ' -> (MESSAGE, Hz); ValueError with the reason."""
+    name, _, hz = text.partition("=")
+    name = name.strip().upper()
+    if name not in DEFAULT_RATES_HZ:
+        raise ValueError(f"--gcs-rate {text!r}: expected one of {', '.join(DEFAULT_RATES_HZ)} = Hz")
+    try:
+        rate = float(hz)
+    except ValueError:
+        raise ValueError(f"--gcs-rate {text!r}: rate must be a number of Hz") from None
+    if not (math.isfinite(rate) and 0.0 <= rate <= 100.0):
+        raise ValueError(f"--gcs-rate {text!r}: rate must be 0 (off) .. 100 Hz")
+    return name, rate
+
+
+class Streams:
+    """Interval and next due time of each stream; SET_MESSAGE_INTERVAL changes them live."""
+
+    def __init__(self, rates_hz: dict[str, float]):
+        self.defaults = {STREAM_IDS[n]: (1.0 / hz if hz > 0 else None) for n, hz in rates_hz.items()}
+        self.interval = dict(self.defaults)  # message id -> seconds, None: off
+        self.next_due = {mid: 0.0 for mid in self.interval}
+
+    def set_interval(self, msg_id: int, interval_us: float) -> bool:
+        """MAV_CMD_SET_MESSAGE_INTERVAL: -1 off, 0 default, else microseconds; False if not a stream."""
+        if msg_id not in self.interval:
+            return False
+        self.interval[msg_id] = (None if interval_us < 0 else self.defaults[msg_id] if interval_us == 0
+                                 else interval_us * 1e-6)
+        self.next_due[msg_id] = 0.0
+        return True
+
+    def interval_us(self, msg_id: int) -> int:
+        """MESSAGE_INTERVAL's value: microseconds, -1 off, 0 not available."""
+        if msg_id not in self.interval:
+            return 0
+        s = self.interval[msg_id]
+        return -1 if s is None else int(round(s * 1e6))
+
+    def due(self, now: float) -> list[int]:
+        out = []
+        for mid, s in self.interval.items():
+            if s is not None and now >= self.next_due[mid]:
+                out.append(mid)
+                self.next_due[mid] = max(self.next_due[mid] + s, now)
+        return out
+
+
+class Reporter:
+    """Encodes the vehicle's messages from the node's last sample."""
+
+    def __init__(self, codec: Codec, node, origin: tuple[float, float]):
+        self.codec = codec
+        self.node = node
+        self.origin = origin
+        self.failsafe = False  # set by the process: telemetry from the plant lost
+        self.encoders = {STREAM_IDS["HEARTBEAT"]: self.heartbeat, STREAM_IDS["SYS_STATUS"]: self._sys_status,
+                         STREAM_IDS["ATTITUDE"]: self._attitude,
+                         STREAM_IDS["LOCAL_POSITION_NED"]: self._local_position,
+                         STREAM_IDS["GLOBAL_POSITION_INT"]: self._global_position,
+                         STREAM_IDS["VFR_HUD"]: self._vfr_hud,
+                         STREAM_IDS["ACTUATOR_CONTROL_TARGET"]: self._actuators,
+                         STREAM_IDS["NAMED_VALUE_FLOAT"]: self._named_values,
+                         STREAM_IDS["HOME_POSITION"]: self._home,
+                         mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self._version}
+
+    def frames(self, msg_id: int) -> list[bytes] | None:
+        """The frames of message `msg_id` now; None if the boat does not produce it."""
+        encode = self.encoders.get(msg_id)
+        return None if encode is None else encode()
+
+    # -- pieces of the last sample --------------------------------------------------
+    def _sample(self):
+        v = self.node.vehicle
+        if v.state is None:
+            return 0, (0.0,) * 6
+        return int(v.t * 1000) & 0xFFFFFFFF, v.state
+
+    def _velocity_ned(self, state) -> tuple[float, float]:
+        _, _, psi, u, v, _ = state
+        c, s = math.cos(psi), math.sin(psi)
+        return u * c - v * s, u * s + v * c
+
+    def _commands(self) -> tuple[float, float]:
+        n = self.node
+        hu, hr = n.autopilot.held
+        return (max(-1.0, min(1.0, hu / n.scale_u)), max(-1.0, min(1.0, hr / n.scale_r)))
+
+    # -- messages ---------------------------------------------------------------------
+    def heartbeat(self) -> list[bytes]:
+        return [self.codec.heartbeat(*heartbeat_fields(self.node.vehicle, self.failsafe))]
+
+    def _sys_status(self) -> list[bytes]:
+        enabled = _SENSORS if self.node.vehicle.active else 0
+        health = 0 if self.failsafe else _SENSORS
+        errors = min(0xFFFF, sum(self.node.codec.rejected.values()) + sum(self.codec.rejected.values()))
+        m = self.codec.mav.sys_status_encode(_SENSORS, enabled, health, 0, 0xFFFF, -1, -1, 0, errors, 0, 0, 0, 0)
+        return [self.codec.pack(m)]
+
+    def _attitude(self) -> list[bytes]:
+        ms, st = self._sample()
+        psi = math.remainder(st[2], 2 * math.pi)
+        return [self.codec.pack(self.codec.mav.attitude_encode(ms, 0.0, 0.0, psi, 0.0, 0.0, st[5]))]
+
+    def _local_position(self) -> list[bytes]:
+        ms, st = self._sample()
+        vn, ve = self._velocity_ned(st)
+        return [self.codec.pack(self.codec.mav.local_position_ned_encode(ms, st[0], st[1], 0.0, vn, ve, 0.0))]
+
+    def _global_position(self) -> list[bytes]:
+        ms, st = self._sample()
+        lat, lon = to_global(st[0], st[1], self.origin)
+        vn, ve = self._velocity_ned(st)
+        hdg = int(round(math.degrees(st[2]) * 100)) % 36000
+        m = self.codec.mav.global_position_int_encode(ms, int(round(lat * 1e7)), int(round(lon * 1e7)), 0, 0,
+                                                      int(round(vn * 100)), int(round(ve * 100)), 0, hdg)
+        return [self.codec.pack(m)]
+
+    def _vfr_hud(self) -> list[bytes]:
+        _, st = self._sample()
+        speed = math.hypot(st[3], st[4])
+        heading = int(round(math.degrees(st[2]))) % 360
+        throttle = int(round(100 * max(0.0, self._commands()[0])))
+        return [self.codec.pack(self.codec.mav.vfr_hud_encode(speed, speed, heading, throttle, 0.0, 0.0))]
+
+    def _actuators(self) -> list[bytes]:
+        ms, _ = self._sample()
+        c_u, c_r = self._commands()
+        m = self.codec.mav.actuator_control_target_encode(ms * 1000, 0, [c_u, c_r, 0, 0, 0, 0, 0, 0])
+        return [self.codec.pack(m)]
+
+    def _named_values(self) -> list[bytes]:
+        ms, _ = self._sample()
+        n = self.node
+        values = (("TRK_ERR", n.vehicle.tracking_error()), ("EVENTS_U", n.autopilot.events_u),
+                  ("EVENTS_R", n.autopilot.events_r), ("SETPOINTS", n.setpoints_sent))
+        return [self.codec.pack(self.codec.mav.named_value_float_encode(ms, name.encode(), float(value)))
+                for name, value in values]
+
+    def _home(self) -> list[bytes]:
+        lat, lon = self.origin
+        m = self.codec.mav.home_position_encode(int(round(lat * 1e7)), int(round(lon * 1e7)), 0,
+                                                0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0)
+        return [self.codec.pack(m)]
+
+    def _version(self) -> list[bytes]:
+        m = self.codec.mav.autopilot_version_encode(CAPABILITIES, _VERSION, 0, 0, 0, bytes(8), bytes(8), bytes(8),
+                                                    0, 0, 0, bytes(18))
+        return [self.codec.pack(m)]
+
+
+def heartbeat_fields(vehicle, failsafe: bool) -> tuple[int, int, int, int, int]:
+    """(type, autopilot, base_mode, custom_mode, system_status) of the boat's HEARTBEAT."""
+    base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_HIL_ENABLED
+    if vehicle.armed:
+        base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+    if vehicle.mode in (AUTO, GUIDED):
+        base |= mavlink.MAV_MODE_FLAG_GUIDED_ENABLED | (mavlink.MAV_MODE_FLAG_AUTO_ENABLED if vehicle.mode == AUTO else 0)
+    status = (mavlink.MAV_STATE_CRITICAL if failsafe else mavlink.MAV_STATE_ACTIVE if vehicle.armed
+              else mavlink.MAV_STATE_STANDBY)
+    return mavlink.MAV_TYPE_SURFACE_BOAT, mavlink.MAV_AUTOPILOT_GENERIC, base, vehicle.mode, status

@@ -1,0 +1,233 @@
+"""Fuzzed datagrams for the plant-autopilot link, and a sender paced on the receiver's queue.
+
+`python -m bridge.fuzz --plant-port P --autopilot-port A --count N --seed S` sends N
+datagrams into each port (real UDP on 127.0.0.1), drawn from `CATEGORIES`: random bytes,
+empty, truncated, bad CRC, bad flags, unknown message ids, and whole valid frames the
+receiver must not use (another system id, a message it does not take, NaN, Inf or absurd
+values). Every category names what the receiver must do with it: reject it in the parser
+(`rejected`, by cause) or refuse the valid frame (`refused`, by cause), the counters of
+`metrics.json`. None of them is a usable set-point or telemetry sample, so a lockstep run
+under fuzz computes the same trajectory as one without.
+
+The sender keeps each receiver's socket queue (read from /proc/net/udp, Linux) under
+QUEUE_LIMIT bytes, so the kernel drops nothing and every datagram sent is one received.
+At the end it prints `DONE {json}`: per port, datagrams sent by category and the kernel's
+drop count of the receiving socket (None if the socket was gone).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import random
+import socket
+import struct
+import sys
+import time
+
+from bridge.link import LOOPBACK
+from bridge.wire import AUTOPILOT_COMPONENT, PLANT_COMPONENT, VESSEL_SYSTEM_ID, mavlink
+
+QUEUE_LIMIT = 256 * 1024  # bytes of kernel memory queued at the receiver before the sender waits
+_MARKERS = (mavlink.PROTOCOL_MARKER_V1, mavlink.PROTOCOL_MARKER_V2)
+_HEADER = struct.Struct("<BBBBBBBHB")
+_ABSURD = (math.nan, math.inf, -math.inf, 1e30, -1e30, 3.4e38)
+_COV = [0.0] * 21
+_MODE = mavlink.MAV_MODE_FLAG_SAFETY_ARMED | mavlink.MAV_MODE_FLAG_HIL_ENABLED | mavlink.MAV_MODE_FLAG_AUTO_ENABLED
+
+
+class Forger:
+    """Builds fuzz datagrams for one receiver (`role` "plant" or "autopilot"), seeded."""
+
+    def __init__(self, role: str, seed: int):
+        self.role = role
+        self.rng = random.Random(f"{seed}/{role}")
+        # the frames pretend to come from the receiver's peer
+        peer = AUTOPILOT_COMPONENT if role == "plant" else PLANT_COMPONENT
+        self.mav = mavlink.MAVLink(None, srcSystem=VESSEL_SYSTEM_ID, srcComponent=peer)
+        self.peer = peer
+
+    # -- valid frames ---------------------------------------------------------------
+    def _pack(self, msg, system_id: int = VESSEL_SYSTEM_ID) -> bytes:
+        self.mav.srcSystem = system_id
+        self.mav.seq = self.rng.randrange(256)
+        return msg.pack(self.mav)
+
+    def _odometry(self, t_us: int, x=1.0, y=2.0, q=(1.0, 0.0, 0.0, 0.0), u=0.1, v=0.0, r=0.0):
+        return self.mav.odometry_encode(t_us, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,
+                                        x, y, 0.0, list(q), u, v, 0.0, 0.0, 0.0, r, _COV, _COV, 0,
+                                        mavlink.MAV_ESTIMATOR_TYPE_NAIVE, 100)
+
+    def _setpoint(self, t_us: int, c_u: float, c_r: float):
+        return self.mav.hil_actuator_controls_encode(t_us, [c_u, c_r] + [0.0] * 14, _MODE, 0)
+
+    def _link_message(self):
+        """Any of the link's own messages, with plausible values."""
+        rng = self.rng
+        t = rng.randrange(10**7)
+        return rng.choice((
+            lambda: self._odometry(t),
+            lambda: self._setpoint(t, rng.uniform(-1, 1), rng.uniform(-1, 1)),
+            lambda: self.mav.timesync_encode(t, t),
+            lambda: self.mav.heartbeat_encode(mavlink.MAV_TYPE_SURFACE_BOAT, mavlink.MAV_AUTOPILOT_GENERIC,
+                                              0, 0, mavlink.MAV_STATE_ACTIVE)))()
+
+    # -- categories -----------------------------------------------------------------
+    def random_bytes(self) -> bytes:
+        return self.rng.randbytes(self.rng.randrange(1, 281))
+
+    def garbage(self) -> bytes:
+        """Random bytes with no MAVLink start marker in them."""
+        data = bytearray(self.random_bytes())
+        for i, b in enumerate(data):
+            if b in _MARKERS:
+                data[i] = b ^ 0x01
+        return bytes(data)
+
+    def empty(self) -> bytes:
+        return b""
+
+    def truncated(self) -> bytes:
+        frame = self._pack(self._link_message())
+        return frame[:self.rng.randrange(1, len(frame))]
+
+    def bad_crc(self) -> bytes:
+        frame = bytearray(self._pack(self._link_message()))
+        crc = struct.unpack_from("<H", frame, len(frame) - 2)[0] ^ self.rng.randrange(1, 1 << 16)
+        struct.pack_into("<H", frame, len(frame) - 2, crc)
+        return bytes(frame)
+
+    def bad_flags(self) -> bytes:
+        frame = bytearray(self._pack(self._link_message()))
+        frame[2] = self.rng.randrange(1, 128) << 1  # any flag but 'signed'
+        return bytes(frame)
+
+    def unknown_message_id(self) -> bytes:
+        rng = self.rng
+        while (msgid := rng.randrange(1 << 24)) in mavlink.mavlink_map:
+            pass
+        body = rng.randbytes(rng.randrange(1, 256))
+        head = _HEADER.pack(mavlink.PROTOCOL_MARKER_V2, len(body), 0, 0, rng.randrange(256), VESSEL_SYSTEM_ID,
+                            self.peer, msgid & 0xFFFF, msgid >> 16)
+        return head + body + rng.randbytes(2)
+
+    def wrong_system_id(self) -> bytes:
+        return self._pack(self._link_message(), self.rng.randrange(2, 256))
+
+    def unexpected_message(self) -> bytes:
+        """A valid frame of the link's that this receiver does not take."""
+        t = self.rng.randrange(10**7)
+        if self.role == "plant":
+            return self._pack(self._odometry(t))
+        return self._pack(self.rng.choice((self._setpoint(t, 0.0, 0.0), self.mav.timesync_encode(t, t))))
+
+    def bad_set_point(self) -> bytes:
+        """A set-point with a channel NaN, infinite or outside -1..1."""
+        rng = self.rng
+        bad = rng.choice(_ABSURD + (1.0 + rng.random(),))
+        c = [bad, rng.uniform(-1, 1)]
+        rng.shuffle(c)
+        return self._pack(self._setpoint(rng.randrange(10**7), *c))
+
+    def future_set_point(self) -> bytes:
+        """A valid set-point answering a sample the plant has not sent (time far ahead)."""
+        rng = self.rng
+        return self._pack(self._setpoint(rng.randrange(10**13, 1 << 63), rng.uniform(-1, 1), rng.uniform(-1, 1)))
+
+    def bad_telemetry(self) -> bytes:
+        """An ODOMETRY with a field NaN, infinite or absurd, a non-unit quaternion, or a time far ahead."""
+        rng = self.rng
+        t = rng.randrange(10**7)
+        which = rng.randrange(6)
+        if which == 0:
+            return self._pack(self._odometry(t, q=(0.0, 0.0, 0.0, 0.0)))
+        if which == 1:
+            return self._pack(self._odometry(rng.randrange(10**13, 1 << 63)))
+        bad = rng.choice(_ABSURD)
+        key = ("x", "y", "u", "v", "r")[rng.randrange(5)] if which < 5 else None
+        if key is None:
+            return self._pack(self._odometry(t, q=(bad, 0.0, 0.0, 0.0)))
+        return self._pack(self._odometry(t, **{key: bad}))
+
+
+# category -> (counter, cause) the receiver must count it under; cause None: any cause
+COMMON = {
+    "random bytes": ("rejected", None),
+    "garbage": ("rejected", "bad prefix"),
+    "empty": ("rejected", "empty datagram"),
+    "truncated": ("rejected", "truncated"),
+    "bad crc": ("rejected", "bad crc"),
+    "bad flags": ("rejected", "bad flags"),
+    "unknown message id": ("rejected", "unknown message id"),
+    "wrong system id": ("refused", "wrong system id"),
+    "unexpected message": ("refused", "unexpected message"),
+}
+CATEGORIES = {
+    "plant": {**COMMON, "bad set-point": ("refused", "non-finite or out-of-range set-point"),
+              "future set-point": ("refused", "set-point from the future")},
+    "autopilot": {**COMMON, "bad telemetry": ("refused", "non-finite or out-of-range telemetry")},
+}
+
+
+def make(forger: Forger, category: str) -> bytes:
+    return getattr(forger, category.replace(" ", "_").replace("-", "_"))()
+
+
+def socket_queue(port: int) -> tuple[int, int] | None:
+    """(bytes queued, datagrams dropped) of the UDP socket bound to 127.0.0.1:port; None if none is."""
+    local = f"0100007F:{port:04X}"
+    with open("/proc/net/udp") as fh:
+        for line in fh:
+            parts = line.split()
+            if len(parts) > 4 and parts[1] == local:
+                return int(parts[4].split(":")[1], 16), int(parts[-1])
+    return None
+
+
+def fuzz(targets: dict[str, int], count: int, seed: int) -> dict:
+    """Send `count` datagrams into each of `targets` (role -> port), interleaved; return what was sent."""
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind((LOOPBACK, 0))
+    forgers = {role: Forger(role, seed) for role in targets}
+    names = {role: list(CATEGORIES[role]) for role in targets}
+    sent = {role: {c: 0 for c in CATEGORIES[role]} for role in targets}
+    gone = set()
+    for i in range(count):
+        for role, port in targets.items():
+            if role in gone:
+                continue
+            if i % 32 == 0:
+                while (q := socket_queue(port)) is not None and q[0] > QUEUE_LIMIT:
+                    time.sleep(0.0005)  # the receiver is busy: let it drain its queue
+                if q is None:
+                    gone.add(role)
+                    continue
+            category = forgers[role].rng.choice(names[role])
+            sock.sendto(make(forgers[role], category), (LOOPBACK, port))
+            sent[role][category] += 1
+    sock.close()
+    report = {}
+    for role, port in targets.items():
+        q = socket_queue(port)
+        report[role] = {"port": port, "sent": sent[role], "drops": None if q is None else q[1]}
+    return report
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="python -m bridge.fuzz", description=__doc__.split("\n")[0])
+    p.add_argument("--plant-port", type=int, help="the plant's UDP port on 127.0.0.1")
+    p.add_argument("--autopilot-port", type=int, help="the autopilot's UDP port on 127.0.0.1")
+    p.add_argument("--count", type=int, default=50_000, help="datagrams into each port")
+    p.add_argument("--seed", type=int, default=0)
+    args = p.parse_args(argv)
+    targets = {role: port for role, port in (("plant", args.plant_port), ("autopilot", args.autopilot_port))
+               if port is not None}
+    t0 = time.monotonic()
+    report = fuzz(targets, args.count, args.seed)
+    report["seconds"] = time.monotonic() - t0
+    print("DONE " + json.dumps(report), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
