@@ -14,6 +14,7 @@ A write is validated by rebuilding the whole dataclass (range and cross-field ch
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 
 from autopilot.params import BacksteppingGains, LosPidParams, RbfParams, TriggerParams
@@ -75,16 +76,17 @@ class ParameterTable:
             self.refused += 1
             return f"unknown parameter {param_id!r}"
         p = PARAMS[index]
-        if p.integer:
-            if value != int(value):
-                self.refused += 1
-                return f"{param_id} takes whole numbers, got {value:g}"
-            value = int(value)
-        try:
-            new = dataclasses.replace(self.groups[p.group], **{p.name: value})
-        except ValueError as exc:
+        if not math.isfinite(value) or (p.integer and value != int(value)):
             self.refused += 1
-            return f"{param_id} = {value:g} refused: {str(exc).split(': ', 1)[-1]}"
+            return f"{param_id}={value:g} refused: not a {'whole ' if p.integer else ''}number"
+        try:
+            new = dataclasses.replace(self.groups[p.group], **{p.name: int(value) if p.integer else value})
+        except ValueError as exc:  # out of range, or a cross-field check (e.g. u_min below u_max)
+            self.refused += 1
+            lo = "(" if p.min_exclusive else "["
+            in_range = (value > p.min if p.min_exclusive else value >= p.min) and value <= p.max
+            why = str(exc).rsplit(": ", 1)[-1] if in_range else f"outside {lo}{p.min:g}, {p.max:g}]"
+            return f"{param_id}={value:g} refused: {why}"
         self.groups[p.group] = new
         self.writes += 1
         return None

@@ -6,6 +6,10 @@ lockstep also a step acknowledgement). Telemetry timeout: no telemetry for
 state is reported on stderr); telemetry coming back leaves it. A plant that restarts
 (its clock goes backwards) gets a fresh controller.
 
+Ground-station link (autopilot.gcs_service, docs/ground-station.md): by default the boat
+also speaks MAVLink to UDP 127.0.0.1:14550 as a vehicle; it is served between telemetry
+samples at most every 20 ms. With --signing-key both links are signed.
+
 On SIGTERM it writes its records (`autopilot.npz`, `autopilot.json`) to --out and exits.
 """
 from __future__ import annotations
@@ -14,23 +18,28 @@ import argparse
 import json
 import os
 import resource
-import signal
 import sys
 import time
 from pathlib import Path
 
+from autopilot import gcs_service
+from autopilot.gcs_service import GcsService
 from autopilot.node import AutopilotNode
+from autopilot.telemetry import heartbeat_fields
 from autopilot.variants import VARIANTS
 from bridge.config import ConfigError
 from bridge.link import UdpLink
 from bridge.scenario import load
-from bridge.wire import VESSEL_SYSTEM_ID, mavlink
+from bridge.stopping import exit_on_signals
+from bridge.wire import VESSEL_SYSTEM_ID, load_signing_key, mavlink
 
 
 class AutopilotProcess:
-    def __init__(self, node: AutopilotNode, link: UdpLink, telemetry_timeout: float, heartbeat_period: float):
+    def __init__(self, node: AutopilotNode, link: UdpLink, telemetry_timeout: float, heartbeat_period: float,
+                 gcs: GcsService | None = None):
         self.node = node
         self.link = link
+        self.gcs = gcs
         self.telemetry_timeout = telemetry_timeout
         self.heartbeat_period = heartbeat_period
         self.last_telemetry: float | None = None
@@ -39,9 +48,10 @@ class AutopilotProcess:
         self.next_heartbeat = 0.0
 
     def serve(self) -> None:
-        node, link = self.node, self.link
+        node, link, gcs = self.node, self.link, self.gcs
+        wait = min(self.heartbeat_period, self.telemetry_timeout / 4, gcs_service.SERVICE_PERIOD_S if gcs else 1.0)
         while True:
-            data = link.recv(min(self.heartbeat_period, self.telemetry_timeout / 4))
+            data = link.recv(wait)
             now = time.monotonic()
             if data is not None:
                 before = node.telemetry_received
@@ -51,29 +61,35 @@ class AutopilotProcess:
                 if node.telemetry_received > before:
                     self.last_telemetry = now
                     if self.failsafe:
-                        self.failsafe = False
+                        self._set_failsafe(False, "Failsafe cleared: telemetry back")
                         print(f"msv-autopilot: telemetry back at t={node.last_usec * 1e-6:.3f} s: "
                               f"failsafe cleared", file=sys.stderr, flush=True)
             if (not self.failsafe and self.last_telemetry is not None
                     and now - self.last_telemetry > self.telemetry_timeout):
-                self.failsafe = True
+                self._set_failsafe(True, "FAILSAFE: no telemetry, commanding zero")
                 self.failsafe_entries += 1
                 link.send(node.failsafe_setpoint())
                 print(f"msv-autopilot: FAILSAFE: no telemetry for {now - self.last_telemetry:.2f} s: "
                       f"commanding zero", file=sys.stderr, flush=True)
             if now >= self.next_heartbeat:
-                link.send(node.codec.heartbeat(mavlink.MAV_TYPE_SURFACE_BOAT, mavlink.MAV_AUTOPILOT_GENERIC,
-                                               mavlink.MAV_MODE_FLAG_SAFETY_ARMED | mavlink.MAV_MODE_FLAG_HIL_ENABLED,
-                                               0, mavlink.MAV_STATE_CRITICAL if self.failsafe
-                                               else mavlink.MAV_STATE_ACTIVE))
+                link.send(node.codec.heartbeat(*heartbeat_fields(node.vehicle, self.failsafe)))
                 self.next_heartbeat = now + self.heartbeat_period
+            if gcs and now >= gcs.next_service:
+                gcs.service(now)
+
+    def _set_failsafe(self, on: bool, text: str) -> None:
+        self.failsafe = on
+        if self.gcs:
+            self.gcs.ground.reporter.failsafe = on
+        self.node.vehicle.notices.append((mavlink.MAV_SEVERITY_CRITICAL if on else mavlink.MAV_SEVERITY_NOTICE, text))
 
     def save(self, out: Path) -> None:
         out.mkdir(parents=True, exist_ok=True)
         self.node.log.save(out / "autopilot.npz")
         info = {"autopilot": self.node.counts(), "link": self.link.counters.as_dict(),
                 "peak_rss_kib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
-                "failsafe_entries": self.failsafe_entries, "failsafe": self.failsafe}
+                "failsafe_entries": self.failsafe_entries, "failsafe": self.failsafe,
+                "gcs": self.gcs.as_dict() if self.gcs else None}
         (out / "autopilot.json").write_text(json.dumps(info, indent=2))
 
 
@@ -89,6 +105,7 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--cpu", type=int, help="pin this process to one CPU (benchmarks say when they do)")
     p.add_argument("--telemetry-timeout", type=float, help="override link.telemetry_timeout (s)")
     p.add_argument("--system-id", type=int, default=VESSEL_SYSTEM_ID, help="MAVLink system id of the vessel (1..254)")
+    gcs_service.add_arguments(p)
     return p
 
 
@@ -110,18 +127,28 @@ def main(argv: list[str] | None = None) -> int:
         print(f"msv-autopilot: --system-id {args.system_id}: must be 1..254", file=sys.stderr)
         return 2
     node = AutopilotNode(sc, args.controller, lockstep=args.clock == "lockstep", system_id=args.system_id)
+    try:
+        key = load_signing_key(args.signing_key) if args.signing_key else None
+        gcs = gcs_service.build(args, node, key)
+    except (OSError, ValueError) as exc:
+        print(f"msv-autopilot: {exc}", file=sys.stderr)
+        link.close()
+        return 2
+    if key is not None:
+        node.codec.sign(key)
     proc = AutopilotProcess(node, link, args.telemetry_timeout or sc.link.telemetry_timeout,
-                            1.0 / sc.link.heartbeat_rate)
+                            1.0 / sc.link.heartbeat_rate, gcs)
     if args.cpu is not None:
         os.sched_setaffinity(0, {args.cpu})
-    signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
-    signal.signal(signal.SIGINT, lambda *_: sys.exit(0))
-    print(f"READY {link.port}", flush=True)
+    exit_on_signals()  # the first SIGTERM or SIGINT (a terminal's Ctrl-C reaches the whole group)
+    print(f"READY {link.port}" + (f" GCS {gcs.link.port}" if gcs else ""), flush=True)
     try:
         proc.serve()
     finally:
         proc.save(Path(args.out))
         link.close()
+        if gcs:
+            gcs.close()
     return 0
 
 

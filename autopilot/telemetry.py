@@ -25,6 +25,8 @@ DEFAULT_RATES_HZ = {"HEARTBEAT": 1.0, "SYS_STATUS": 1.0, "ATTITUDE": 10.0, "LOCA
 STREAM_IDS = {name: getattr(mavlink, f"MAVLINK_MSG_ID_{name}") for name in DEFAULT_RATES_HZ}
 _SENSORS = (mavlink.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | mavlink.MAV_SYS_STATUS_SENSOR_YAW_POSITION
             | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS)
+_NO_FENCE = mavlink.MAV_SYS_STATUS_GEOFENCE  # healthy though absent: no fence, so never breached (MAVProxy says
+# "fence breach" when the bit is clear)
 _VERSION = (0 << 24) | (1 << 16) | (0 << 8) | mavlink.FIRMWARE_VERSION_TYPE_DEV  # msv-hil 0.1.0
 CAPABILITIES = (mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
                 | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT)
@@ -124,7 +126,7 @@ class Reporter:
 
     def _sys_status(self) -> list[bytes]:
         enabled = _SENSORS if self.node.vehicle.active else 0
-        health = 0 if self.failsafe else _SENSORS
+        health = 0 if self.failsafe else _SENSORS | _NO_FENCE
         errors = min(0xFFFF, sum(self.node.codec.rejected.values()) + sum(self.codec.rejected.values()))
         m = self.codec.mav.sys_status_encode(_SENSORS, enabled, health, 0, 0xFFFF, -1, -1, 0, errors, 0, 0, 0, 0)
         return [self.codec.pack(m)]

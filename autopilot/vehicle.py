@@ -31,7 +31,7 @@ from autopilot.mission import WaypointPath
 MANUAL, HOLD, AUTO, GUIDED = 0, 4, 10, 15
 MODE_NAMES = {MANUAL: "MANUAL", HOLD: "HOLD", AUTO: "AUTO", GUIDED: "GUIDED"}
 CONVERGED_M = 0.25  # tracking error below which the boat is said to have converged (STATUSTEXT)
-NOTICE, WARNING = 5, 4  # MAV_SEVERITY_NOTICE, MAV_SEVERITY_WARNING
+NOTICE = 5  # MAV_SEVERITY_NOTICE of the STATUSTEXT
 
 
 class Vehicle:
@@ -82,9 +82,12 @@ class Vehicle:
         self._engage()
         return True
 
-    def set_mission(self, points: Sequence[tuple[float, float]]) -> None:
-        """A new mission (local North, East, m); flown from the next entry into AUTO, at once if in AUTO."""
+    def set_mission(self, points: Sequence[tuple[float, float]], speed: float | None = None) -> None:
+        """A new mission (local North, East, m; ``speed`` m/s along it and to guided targets from
+        now on, if given); flown from the next entry into AUTO, at once if in AUTO."""
         self.mission = tuple(points)
+        if speed is not None:
+            self.mission_speed = float(speed)
         self.notices.append((NOTICE, f"Mission of {len(self.mission)} waypoints"))
         if self.mode == AUTO:
             self._engage()

@@ -10,6 +10,7 @@ Exit status: 0 on success, 2 on bad input (scenario, option, port), 1 on a faile
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 from pathlib import Path
 
@@ -17,6 +18,7 @@ from autopilot.variants import VARIANTS
 from bridge import scenario as scenarios
 from bridge.config import ConfigError
 from bridge.figures import draw
+from bridge.launch import LaunchError
 from bridge.progress import Progress
 from bridge.results import RunResult, write_csv, write_metrics
 
@@ -27,14 +29,15 @@ TABLE_KEYS = ("rms_position_error_m", "max_position_error_m", "final_position_er
 
 
 def execute(sc, controller: str, transport: str, clock: str, out: Path | None = None,
-            vessels: int = 1, telemetry: bool = True) -> RunResult:
+            vessels: int = 1, telemetry: bool = False, faults=None) -> RunResult:
     progress = Progress(f"{sc.name}/{controller} ({transport})")
     if transport == "inprocess":
         from bridge import inprocess
         result = inprocess.run(sc, controller, progress)
     else:
         from bridge import launch
-        result = launch.run(sc, controller, clock, out, progress, vessels=vessels, telemetry=telemetry)
+        result = launch.run(sc, controller, clock, out, progress, vessels=vessels, telemetry=telemetry,
+                            faults=faults)
     progress.done(f"in {result.wall_time_s:.2f} s")
     return result
 
@@ -53,7 +56,8 @@ def cmd_run(args) -> int:
         raise ConfigError(f"--vessels {args.vessels}: a fleet needs at least 1 vessel and --transport mavlink")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    main = execute(sc, args.controller, args.transport, args.clock, out, args.vessels, not args.no_telemetry)
+    main = execute(sc, args.controller, args.transport, args.clock, out, args.vessels, not args.no_telemetry,
+                   fault_options(args))
     m = _save(main, out)
     runs = [main]
     if args.compare != "none" and args.compare != args.controller:
@@ -76,6 +80,21 @@ def cmd_run(args) -> int:
         print(f"  telemetry: {out / 'telemetry'} ({t['samples']} zenoh samples over {len(t['keys'])} keys, "
               f"{t['gaps']} missing; {args.vessels} vessel{'s' if args.vessels > 1 else ''})")
     return 0
+
+
+def fault_options(args):
+    """The fault proxy's settings from `msv-hil run`'s options; None when no option asks for a fault."""
+    from bridge.faultproxy import Faults
+    given = {f.name: getattr(args, f.name) for f in dataclasses.fields(Faults) if getattr(args, f.name) is not None}
+    if not given:
+        return None
+    if args.transport != "mavlink":
+        raise ConfigError("command line", "--" + next(iter(given)).replace("_", "-"),
+                          "faults are injected on the UDP link: use --transport mavlink")
+    try:
+        return Faults(**given)
+    except ValueError as exc:
+        raise ConfigError("command line", "faults", str(exc)) from None
 
 
 def cmd_compare(args) -> int:
@@ -142,6 +161,10 @@ def parser() -> argparse.ArgumentParser:
     r = sub.add_parser("run", help="run one scenario end to end")
     common(r, "paper")
     r.add_argument("--controller", choices=VARIANTS, default="paper")
+    from bridge.faultproxy import Faults
+    for f in dataclasses.fields(Faults):  # the fault proxy between plant and autopilot (bridge.faultproxy)
+        r.add_argument(f"--{f.name.replace('_', '-') if f.name != 'seed' else 'fault-seed'}", dest=f.name,
+                       type=type(f.default), help=f"fault proxy: {f.name} (default {f.default:g})")
     r.add_argument("--vessels", type=int, default=1, help="run N plant/autopilot pairs, system ids 1..N (mavlink)")
     r.add_argument("--no-telemetry", action="store_true",
                    help="do not start msv-bridge and msv-log (zenoh telemetry into DIR/telemetry)")
@@ -172,6 +195,12 @@ def main(argv: list[str] | None = None) -> int:
             print(f"msv-hil: {exc}", file=sys.stderr)
             return 2
         raise
+    except LaunchError as exc:
+        print(f"msv-hil: {exc}", file=sys.stderr)
+        return exc.exit_status
+    except KeyboardInterrupt:
+        print("msv-hil: interrupted; every process it started is stopped", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

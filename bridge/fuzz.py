@@ -11,8 +11,9 @@ under fuzz computes the same trajectory as one without.
 
 The sender keeps each receiver's socket queue (read from /proc/net/udp, Linux) under
 QUEUE_LIMIT bytes, so the kernel drops nothing and every datagram sent is one received.
-At the end it prints `DONE {json}`: per port, datagrams sent by category and the kernel's
-drop count of the receiving socket (None if the socket was gone).
+At the end it waits for the receivers to read their queues, then prints `DONE {json}`: per
+port, datagrams sent by category and the kernel's drop count of the receiving socket (None
+if the socket was gone).
 """
 from __future__ import annotations
 
@@ -29,6 +30,7 @@ from bridge.link import LOOPBACK
 from bridge.wire import AUTOPILOT_COMPONENT, PLANT_COMPONENT, VESSEL_SYSTEM_ID, mavlink
 
 QUEUE_LIMIT = 256 * 1024  # bytes of kernel memory queued at the receiver before the sender waits
+DRAIN_TIMEOUT_S = 10.0  # at the end, wait this long at most for the receivers to read their queues
 _MARKERS = (mavlink.PROTOCOL_MARKER_V1, mavlink.PROTOCOL_MARKER_V2)
 _HEADER = struct.Struct("<BBBBBBBHB")
 _ABSURD = (math.nan, math.inf, -math.inf, 1e30, -1e30, 3.4e38)
@@ -208,7 +210,9 @@ def fuzz(targets: dict[str, int], count: int, seed: int) -> dict:
     sock.close()
     report = {}
     for role, port in targets.items():
-        q = socket_queue(port)
+        deadline = time.monotonic() + DRAIN_TIMEOUT_S
+        while (q := socket_queue(port)) is not None and q[0] > 0 and time.monotonic() < deadline:
+            time.sleep(0.001)  # until the receiver has read everything sent
         report[role] = {"port": port, "sent": sent[role], "drops": None if q is None else q[1]}
     return report
 

@@ -4,7 +4,7 @@ separate processes on 127.0.0.1 with free ports, and gather what they recorded.
 Every process it starts is stopped by it, by process id, on success, on failure and on
 Ctrl-C (`Children`).
 
-With telemetry (the default) it first starts `msv-bridge` (listening on a free
+With `telemetry` (as `msv-hil run` asks by default) it first starts `msv-bridge` (listening on a free
 tcp/127.0.0.1 port) and one `msv-log` recording to DIR/telemetry, waits until the
 bridge knows the logger's subscription, and gives every plant `--tap` to the bridge;
 after the run it stops the bridge, waits for the logger to see the bridge's final
@@ -13,6 +13,7 @@ system ids 1..N, vessel k > 1 recording under DIR/vessel-k.
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import signal
@@ -25,7 +26,9 @@ from typing import Callable
 
 import numpy as np
 
-from bridge.link import free_tcp_ports, free_udp_ports
+from autopilot.gcs_link import DEFAULT_ENDPOINT as DEFAULT_GCS_ENDPOINT
+from bridge.faultproxy import Faults
+from bridge.link import LOOPBACK, free_tcp_ports, free_udp_ports
 from bridge.record import load
 from bridge.results import RunResult
 from bridge.scenario import Scenario
@@ -34,7 +37,11 @@ START_TIMEOUT_S = 20.0
 
 
 class LaunchError(RuntimeError):
-    pass
+    """A child failed; `exit_status` is what `msv-hil` exits with (2: a child refused its input)."""
+
+    def __init__(self, message: str, exit_status: int = 1):
+        super().__init__(message)
+        self.exit_status = exit_status
 
 
 class Children:
@@ -75,7 +82,8 @@ def wait_ready(p: subprocess.Popen, name: str) -> int:
     while time.monotonic() < deadline:
         line = p.stdout.readline()
         if not line:
-            raise LaunchError(f"{name} exited before it was ready (status {p.wait()})")
+            status = p.wait()
+            raise LaunchError(f"{name} exited before it was ready (status {status})", 2 if status == 2 else 1)
         if line.startswith("READY"):
             return int(line.split()[1])
     raise LaunchError(f"{name} not ready after {START_TIMEOUT_S:g} s")
@@ -119,43 +127,64 @@ def stop_telemetry(kids: Children, bridge: subprocess.Popen, logger: subprocess.
     return json.loads((out / "telemetry" / "telemetry-summary.json").read_text())
 
 
+def start_faultproxy(kids: Children, faults: Faults, plant_port: int, autopilot_port: int,
+                     stats: Path) -> tuple[int, int]:
+    """A fault proxy between the two ports; returns the ports the plant and the autopilot send to."""
+    plant_side, autopilot_side = free_udp_ports(2)
+    proxy = kids.start(["bridge.faultproxy", *faults.args(), "--plant-port", str(plant_port),
+                        "--autopilot-port", str(autopilot_port), "--plant-side-port", str(plant_side),
+                        "--autopilot-side-port", str(autopilot_side), "--stats", str(stats)])
+    wait_ready(proxy, "fault proxy")
+    return plant_side, autopilot_side
+
+
 def process_args(sc: Scenario) -> list[str]:
     return ["--scenario", sc.file, "--duration", repr(sc.duration)]
 
 
 def vessel_dir(out: Path, system_id: int) -> Path:
     """Where vessel `system_id` leaves its records and .tlog: DIR for vessel 1, DIR/vessel-k for the others."""
-    return out if system_id == 1 else out / f"vessel-{system_id}"
+    where = out if system_id == 1 else out / f"vessel-{system_id}"
+    where.mkdir(parents=True, exist_ok=True)
+    return where
 
 
 def run(sc: Scenario, controller: str, clock: str, out: Path,
         progress: Callable[[float], None] | None = None, cpus: tuple[int, int] | None = None,
-        vessels: int = 1, telemetry: bool = True) -> RunResult:
+        vessels: int = 1, telemetry: bool = False, faults: Faults | None = None) -> RunResult:
     """Run `sc` with plant and autopilot as processes; `cpus` pins (plant, autopilot) to CPUs.
-    Returns vessel 1's result; with telemetry, `counts.telemetry` holds the logger's summary."""
+    Returns vessel 1's result; with telemetry, `counts.telemetry` holds the logger's summary.
+    With `faults`, a fault proxy (bridge.faultproxy) sits between each plant and its
+    autopilot; `counts.faults` holds what it did."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     rec = out / "records"
     with Children() as kids:
-        tap = ()
-        if telemetry:
+        tap, gcs = (), ()
+        if telemetry:  # the plant taps its link to the bridge; the autopilot's ground-station stream goes there too
             bridge, logger, tap_port = start_telemetry(kids, out)
             tap = ("--tap", str(tap_port))
+            gcs = ("--gcs", "%s:%d" % DEFAULT_GCS_ENDPOINT, "--gcs", f"{LOOPBACK}:{tap_port}")
         pairs = []
         for system_id in range(1, vessels + 1):
             plant_port, autopilot_port = free_udp_ports(2)
             where = vessel_dir(out, system_id)
+            plant_peer, ap_peer = autopilot_port, plant_port  # where each end sends
+            if faults is not None:
+                plant_peer, ap_peer = start_faultproxy(kids, dataclasses.replace(faults, seed=faults.seed + system_id - 1),
+                                                       plant_port, autopilot_port, where / "records" / "faults.json")
             ap = kids.start(["autopilot.process", *process_args(sc), "--controller", controller, "--clock", clock,
-                             "--port", str(autopilot_port), "--plant-port", str(plant_port),
+                             "--port", str(autopilot_port), "--plant-port", str(ap_peer),
                              "--out", str(where / "records"), "--system-id", str(system_id),
+                             "--gcs-tlog", str(where / "gcs.tlog"), *gcs,
                              *(("--cpu", str(cpus[1])) if cpus else ())])
             wait_ready(ap, "msv-autopilot")
-            pairs.append((ap, plant_port, autopilot_port, where, system_id))
+            pairs.append((ap, plant_port, plant_peer, where, system_id))
         t0 = time.perf_counter()
         plants = []
-        for ap, plant_port, autopilot_port, where, system_id in pairs:
+        for ap, plant_port, plant_peer, where, system_id in pairs:
             plants.append(kids.start(["plant_sim.process", *process_args(sc), "--clock", clock,
-                                      "--port", str(plant_port), "--autopilot-port", str(autopilot_port),
+                                      "--port", str(plant_port), "--autopilot-port", str(plant_peer),
                                       "--out", str(where / "records"), "--tlog", str(where / "hil.tlog"),
                                       "--system-id", str(system_id), *tap,
                                       *(("--cpu", str(cpus[0])) if cpus else ())]))
@@ -175,7 +204,10 @@ def run(sc: Scenario, controller: str, clock: str, out: Path,
             if ap.returncode not in (0, -signal.SIGTERM):
                 raise LaunchError(f"msv-autopilot failed with status {ap.returncode}")
         log_summary = stop_telemetry(kids, bridge, logger, out) if telemetry else None
+        kids.stop_all()  # the fault proxies write what they did on the way out
     result = collect(sc, controller, clock, rec, wall)
+    if faults is not None:
+        result.counts["faults"] = json.loads((rec / "faults.json").read_text())
     if log_summary is not None:
         result.counts["telemetry"] = log_summary
     return result

@@ -136,6 +136,7 @@ class Tap:
 
     def __init__(self, port: int):
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 1 << 21)  # bursts wait here, not in the loop
         self.sock.bind((LOOPBACK, 0))
         self.sock.setblocking(False)
         self.dest = (LOOPBACK, port)

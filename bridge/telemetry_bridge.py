@@ -94,7 +94,11 @@ class TelemetryBridge:
     def publish(self, t_wall: float, datagram: bytes) -> None:
         self.datagrams += 1
         for m in self.codec.decode(datagram):
-            sample = telemetry_sample(m)
+            try:
+                sample = telemetry_sample(m)
+            except ValueError as exc:
+                self.refused[str(exc)] += 1
+                continue
             if sample is None:
                 self.ignored[m.get_type()] += 1
                 continue
@@ -140,7 +144,8 @@ class TelemetryBridge:
 
 
 def receive(sock: socket.socket, queue: DropOldestQueue, stopping: threading.Event) -> None:
-    """The receive thread: datagrams, stamped with the wall clock, into the queue."""
+    """The receive thread: datagrams, stamped with the wall clock, into the queue; once
+    stopping, what the socket still holds too."""
     sock.settimeout(0.2)
     while not stopping.is_set():
         try:
@@ -148,6 +153,12 @@ def receive(sock: socket.socket, queue: DropOldestQueue, stopping: threading.Eve
         except (TimeoutError, OSError):
             continue
         queue.put((time.time(), data))
+    sock.setblocking(False)
+    while True:
+        try:
+            queue.put((time.time(), sock.recv(65535)))
+        except OSError:  # BlockingIOError: drained
+            return
 
 
 def await_loggers(session: zenoh.Session, n: int, timeout: float) -> int:

@@ -240,7 +240,8 @@ _NOT_TELEMETRY = {MSG_STEP_ACK}  # lockstep acknowledgements: a simulation artef
 
 def telemetry_sample(m) -> tuple[str, dict] | None:
     """A decoded frame as (kind, fields) for publishing under msv/<sysid>/<kind>; None if
-    it is not telemetry. Units: m, rad, m/s, rad/s, s; set-point channels in -1..1
+    it is not telemetry; ValueError (saying why) if it is telemetry the plant-autopilot
+    link would refuse too. Units: m, rad, m/s, rad/s, s; set-point channels in -1..1
     (times the channel scale S gives N and N·m). Messages without a schema of their own
     keep their MAVLink fields under the kind `<message name in lower case>`."""
     mid = m.get_msgId()
@@ -248,7 +249,9 @@ def telemetry_sample(m) -> tuple[str, dict] | None:
         return None
     if mid == MSG_ODOMETRY:
         tel = read_telemetry(m)
-        x, y, psi, u, v, r = tel.state if tel else (math.nan,) * 6  # the bridge refuses non-finite samples
+        if tel is None:
+            raise ValueError("invalid telemetry")
+        x, y, psi, u, v, r = tel.state
         return "state", {"t_sim": m.time_usec * 1e-6, "x": x, "y": y, "psi": psi, "u": u, "v": v, "r": r}
     if mid == MSG_SETPOINT:
         return "setpoint", {"t_sim": m.time_usec * 1e-6, "u_cmd": m.controls[0], "r_cmd": m.controls[1],

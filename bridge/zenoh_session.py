@@ -4,8 +4,8 @@ Default (no file, no ZENOH_CONFIG): peer mode, no router, multicast scouting off
 only the endpoints given (`tcp/127.0.0.1:PORT`); a peer with no `listen` endpoint
 listens nowhere. A zenoh JSON5 file (`--zenoh-config FILE` or the ZENOH_CONFIG
 environment variable) replaces the default entirely, for multi-host set-ups
-(docs/telemetry.md); `listen`/`connect` endpoints given on the command line are still
-added to it.
+(docs/telemetry.md); `listen`/`connect` endpoints given on the command line are added
+after the file's own.
 """
 from __future__ import annotations
 
@@ -29,13 +29,21 @@ def config(listen: list[str] = (), connect: list[str] = (), file: str | None = N
             cfg = zenoh.Config()
             cfg.insert_json5("mode", '"peer"')
             cfg.insert_json5("scouting/multicast/enabled", "false")
-        if listen or not file:
-            cfg.insert_json5("listen/endpoints", json.dumps(list(listen)))
-        if connect or not file:
-            cfg.insert_json5("connect/endpoints", json.dumps(list(connect)))
+        for section, extra in (("listen", listen), ("connect", connect)):
+            _add_endpoints(cfg, section, list(extra), keep=bool(file))
     except zenoh.ZError as exc:
-        raise ConfigError(f"zenoh configuration {file or '(default)'}: {exc}") from None
+        raise ConfigError(file or "zenoh configuration", "endpoints" if not file else "zenoh", str(exc)) from None
     return cfg
+
+
+def _add_endpoints(cfg: zenoh.Config, section: str, extra: list[str], keep: bool) -> None:
+    """Set `section/endpoints` to `extra`, after the file's own list if `keep` (a file's
+    per-mode map of endpoints is replaced by `extra` when there is any)."""
+    mine = json.loads(cfg.get_json(f"{section}/endpoints")) if keep else []
+    if keep and not extra:
+        return
+    merged = (mine if isinstance(mine, list) else []) + [e for e in extra if e not in (mine or [])]
+    cfg.insert_json5(f"{section}/endpoints", json.dumps(merged))
 
 
 def open_session(args: argparse.Namespace) -> zenoh.Session:
@@ -43,7 +51,8 @@ def open_session(args: argparse.Namespace) -> zenoh.Session:
     try:
         return zenoh.open(config(args.listen, args.connect, args.zenoh_config))
     except zenoh.ZError as exc:
-        raise ConfigError(f"cannot open the zenoh session: {exc}") from None
+        raise ConfigError(args.zenoh_config or os.environ.get(CONFIG_ENV) or "zenoh session",
+                          f"listen {args.listen} connect {args.connect}", f"cannot open: {exc}") from None
 
 
 def add_options(p: argparse.ArgumentParser) -> None:

@@ -23,7 +23,6 @@ import argparse
 import json
 import os
 import resource
-import signal
 import sys
 import time
 from pathlib import Path
@@ -33,7 +32,8 @@ import numpy as np
 from bridge.config import ConfigError
 from bridge.link import Tap, Tlog, UdpLink
 from bridge.scenario import load
-from bridge.wire import VESSEL_SYSTEM_ID, mavlink, usec
+from bridge.stopping import exit_on_signals
+from bridge.wire import VESSEL_SYSTEM_ID, load_signing_key, mavlink, usec
 from plant_sim.node import PlantNode
 
 RESEND_S = 0.05  # lockstep: resend telemetry when no acknowledgement came for this long
@@ -182,6 +182,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--tap", type=int, metavar="PORT", help="copy telemetry, set-points and watchdog changes to "
                    "UDP 127.0.0.1:PORT (msv-bridge), never waiting")
     p.add_argument("--system-id", type=int, default=VESSEL_SYSTEM_ID, help="MAVLink system id of the vessel (1..254)")
+    p.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key file (as msv-autopilot's): sign "
+                   "what is sent, refuse what is not signed with it")
     return p
 
 
@@ -198,15 +200,19 @@ def main(argv: list[str] | None = None) -> int:
         print(f"msv-plant: --system-id {args.system_id}: must be 1..254", file=sys.stderr)
         return 2
     try:
+        key = load_signing_key(args.signing_key) if args.signing_key else None
         link = UdpLink(args.port, args.autopilot_port, Tlog(args.tlog) if args.tlog else None)
-    except OSError as exc:
+    except (OSError, ValueError) as exc:
         print(f"msv-plant: {exc}", file=sys.stderr)
         return 2
     tap = Tap(args.tap) if args.tap else None
     if args.cpu is not None:
         os.sched_setaffinity(0, {args.cpu})
-    signal.signal(signal.SIGTERM, lambda *_: sys.exit(0))
-    proc = PlantProcess(PlantNode(sc, args.system_id), link, sc.samples, sc.sensor_period,
+    exit_on_signals()  # the first SIGTERM or SIGINT (a terminal's Ctrl-C reaches the whole group)
+    node = PlantNode(sc, args.system_id)
+    if key is not None:
+        node.codec.sign(key)
+    proc = PlantProcess(node, link, sc.samples, sc.sensor_period,
                         args.watchdog_timeout or sc.link.watchdog_timeout, 1.0 / sc.link.heartbeat_rate, tap)
     print(f"READY {link.port}", flush=True)
     try:

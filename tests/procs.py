@@ -14,10 +14,11 @@ class Proc:
     """A child process whose stdout and stderr lines are collected by threads, so a test
     can wait for a given line (an event) instead of sleeping."""
 
-    def __init__(self, module: str, *args: str, cwd=None):
+    def __init__(self, module: str, *args: str, cwd=None, new_session: bool = False):
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         self.p = subprocess.Popen([sys.executable, "-m", module, *args], stdout=subprocess.PIPE,
-                                  stderr=subprocess.PIPE, text=True, env=env, cwd=cwd)
+                                  stderr=subprocess.PIPE, text=True, env=env, cwd=cwd,
+                                  start_new_session=new_session)  # its own group, as a terminal gives
         self.pid = self.p.pid
         self.lines: queue.Queue[tuple[str, str]] = queue.Queue()
         self.seen: list[tuple[str, str]] = []

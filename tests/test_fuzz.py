@@ -35,11 +35,13 @@ def fuzzed(tmp_path_factory):
     plant_port, ap_port = free_udp_ports(2)
     rec = tmp / "records"
     common = ("--scenario", sc.file, "--duration", "3600", "--clock", "lockstep", "--out", str(rec))
+    # liveness timeouts well above any stall a shared CPU gives, so that only the fuzz could trip them
     with Procs() as procs:
-        ap = procs.start("autopilot.process", *common, "--port", str(ap_port), "--plant-port", str(plant_port))
+        ap = procs.start("autopilot.process", *common, "--port", str(ap_port), "--plant-port", str(plant_port),
+                         "--telemetry-timeout", "5")
         ap.wait_for("READY")
         plant = procs.start("plant_sim.process", *common, "--port", str(plant_port),
-                            "--autopilot-port", str(ap_port))
+                            "--autopilot-port", str(ap_port), "--watchdog-timeout", "5")
         plant.wait_for("READY")
         fuzz = procs.start("bridge.fuzz", "--plant-port", str(plant_port), "--autopilot-port", str(ap_port),
                            "--count", str(PER_PORT), "--seed", "8")
@@ -61,6 +63,8 @@ def test_both_ends_survive_the_fuzz(fuzzed):
     assert fuzzed["statuses"] == (0, 0)  # both stopped on SIGTERM, cleanly
     assert not [e for e in fuzzed["errors"] if "Traceback" in e or "Error" in e], fuzzed["errors"]
     assert r["plant"]["drops"] == 0 and r["autopilot"]["drops"] == 0  # every datagram sent was received
+    c = fuzzed["metrics"]["counts"]
+    assert (c["watchdog_trips"], c["failsafe_entries"], c["autopilot"]["restarts"]) == (0, 0, 0)
 
 
 def test_trajectory_is_unchanged_by_the_fuzz(fuzzed):

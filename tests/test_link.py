@@ -1,6 +1,8 @@
 """The MAVLink HIL link on real UDP sockets: plant and autopilot as separate processes."""
 from __future__ import annotations
 
+import json
+import re
 import time
 
 import numpy as np
@@ -8,6 +10,7 @@ import pytest
 
 from bridge import inprocess, launch
 from bridge.link import free_udp_ports
+from bridge.record import load as load_record
 from bridge.results import metrics
 from bridge.scenario import load
 from tests.procs import Procs
@@ -111,31 +114,50 @@ def _pair(procs, tmp_path, clock="realtime", duration="60"):
     return ap, plant, ap_args, plant_args
 
 
+def _number(after: str, line: str) -> float:
+    return float(re.search(after + r"([\d.]+)", line).group(1))
+
+
 def test_plant_watchdog_zeroes_actuators_when_autopilot_dies_and_recovers(tmp_path):
     with Procs() as procs:
         ap, plant, ap_args, _ = _pair(procs, tmp_path)
-        plant.wait_for("PROGRESS 60 ")  # 0.6 s of closed loop with set-points flowing
+        plant.wait_for("PROGRESS 120 ")  # 1.2 s of closed loop with set-points flowing
         killed = time.monotonic()
         ap.kill9()
         line = plant.wait_for("WATCHDOG", timeout=10)
         detected = time.monotonic() - killed
         assert "actuators zeroed" in line
-        assert detected < 1.0 + 1.0  # watchdog_timeout 1 s, plus scheduling slack
+        assert 1.0 <= _number("for ", line) <= 1.0 + 0.1  # its own clock: within a step of watchdog_timeout
+        assert detected < 1.0 + 0.5
+        t_zeroed = _number("at t=", line)
         ap2 = procs.start("autopilot.process", *ap_args)
         ap2.wait_for("READY")
-        plant.wait_for("set-points resumed", timeout=10)
+        t_resumed = _number("at t=", plant.wait_for("set-points resumed", timeout=10))
+        assert plant.stop() == 0
+    s = load_record(tmp_path / "plant" / "plant.npz")
+    zeroed = (s["t"] >= t_zeroed - 1e-9) & (s["t"] < t_resumed - 1e-9)
+    assert zeroed.sum() >= 5  # the samples between the trip and the new autopilot's first set-point
+    for key in ("phi_u", "phi_r", "tau_u", "tau_r"):
+        assert np.all(s[key][zeroed] == 0.0), key
+        assert np.any(s[key][s["t"] < t_zeroed - 1.0] != 0.0), key  # it was steering before
 
 
 def test_autopilot_failsafe_when_plant_dies_and_recovers(tmp_path):
     with Procs() as procs:
         ap, plant, _, plant_args = _pair(procs, tmp_path)
-        plant.wait_for("PROGRESS 0 ")
+        plant.wait_for("PROGRESS 120 ")  # mid-run
         killed = time.monotonic()
         plant.kill9()
-        ap.wait_for("FAILSAFE", timeout=10)
+        line = ap.wait_for("FAILSAFE", timeout=10)
         assert time.monotonic() - killed < 1.0  # telemetry_timeout 0.5 s
-        restarted = time.monotonic()
+        assert 0.5 <= _number("for ", line) <= 0.5 + 0.15
+        spawned = time.monotonic()
         plant2 = procs.start("plant_sim.process", *plant_args)
         plant2.wait_for("READY")
+        ready = time.monotonic()
         ap.wait_for("failsafe cleared", timeout=10)
-        assert time.monotonic() - restarted < 5.0
+        assert time.monotonic() - ready < 2.0  # from the restarted plant's first telemetry
+        assert time.monotonic() - spawned < 5.0  # process start-up included
+        assert ap.stop() == 0
+    info = json.loads((tmp_path / "ap" / "autopilot.json").read_text())
+    assert info["failsafe_entries"] == 1 and info["autopilot"]["restarts"] == 1  # a fresh controller

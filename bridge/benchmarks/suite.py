@@ -15,7 +15,7 @@ import numpy as np
 
 from autopilot.node import build_autopilot
 from bridge import inprocess, launch
-from bridge.benchmarks import controller_step, floors, plant_step
+from bridge.benchmarks import controller_step, floors, plant_step, plots
 from bridge.progress import Progress
 from bridge.results import latency_summary, metrics
 from bridge.scenario import load
@@ -138,6 +138,7 @@ def run_all(out: Path, quick: bool = False) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     (out / "benchmarks.json").write_text(json.dumps(results, indent=2, default=float) + "\n")
     (out / "benchmarks.md").write_text(report(results))
+    plots.draw(results, out / "figures" / "benchmarks")
     return results
 
 
@@ -209,6 +210,8 @@ def report(r: dict) -> str:
     rss = loops["lockstep_unpinned"]["peak_rss_kib"]
     lines += ["", "## Peak memory", "", "| process | peak RSS (MiB) |", "|---|---|",
               f"| msv-plant | {rss['plant'] / 1024:.1f} |", f"| msv-autopilot | {rss['autopilot'] / 1024:.1f} |", "",
+              "![lockstep steps/s beside its floors](figures/benchmarks/lockstep_vs_floor.png)", "",
+              "![real-time latency beside its floors](figures/benchmarks/latency_vs_floor.png)", "",
               "Time spent per benchmark (s): " + ", ".join(f"{k} {v:.0f}" for k, v in r["bench_seconds"].items()), ""]
     return "\n".join(lines)
 

@@ -1,0 +1,103 @@
+"""The ground-station side of `msv-autopilot`: its options, and serving it from the loop.
+
+`GcsService.service(now)` reads what the ground stations sent, answers it and sends the
+streams that are due; the process calls it only every SERVICE_PERIOD_S of wall-clock time
+(and never waits in it), so the control loop does not feel it.
+"""
+from __future__ import annotations
+
+import argparse
+import time
+
+from autopilot.gcs_link import DEFAULT_ENDPOINT, GcsLink, parse_endpoint
+from autopilot.ground_station import GroundStation
+from autopilot.telemetry import DEFAULT_RATES_HZ, parse_rate
+from autopilot.vehicle import AUTO, MODE_NAMES
+from bridge.link import Tlog
+
+SERVICE_PERIOD_S = 0.02  # 50 Hz: the fastest stream rate a ground station gets
+DEFAULT_ORIGIN = (63.4515, 10.3835)  # Trondheimsfjord by Munkholmen, home waters of CyberShip II
+_MODES = {name: number for number, name in MODE_NAMES.items()}
+
+
+class GcsService:
+    def __init__(self, ground: GroundStation, link: GcsLink):
+        self.ground = ground
+        self.link = link
+        self.next_service = 0.0
+        self.calls = 0
+        self.busy_s = 0.0  # wall time spent in service(): what the link costs the loop
+
+    def service(self, now: float) -> None:
+        t0 = time.perf_counter()
+        ground, link = self.ground, self.link
+        for datagram in link.receive():
+            for frame in ground.handle(datagram):
+                link.send(frame)  # one frame per datagram, as every ground station reads them
+        for frame in ground.periodic(now):
+            link.send(frame)
+        self.next_service = now + SERVICE_PERIOD_S
+        self.calls += 1
+        self.busy_s += time.perf_counter() - t0
+
+    def as_dict(self) -> dict:
+        return {**self.ground.counts(), "link": self.link.as_dict(),
+                "service": {"calls": self.calls, "seconds": self.busy_s}}
+
+    def close(self) -> None:
+        self.link.close()
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("ground station (docs/ground-station.md)")
+    g.add_argument("--gcs", action="append", metavar="HOST:PORT", type=_endpoint,
+                   help="send the ground-station link here (repeatable; default 127.0.0.1:14550)")
+    g.add_argument("--no-gcs", action="store_true", help="no ground-station link at all")
+    g.add_argument("--gcs-port", type=int, default=0, help="UDP port of the ground-station socket on 127.0.0.1 (0: any)")
+    g.add_argument("--gcs-rate", action="append", metavar="MESSAGE=HZ", type=_rate, default=[],
+                   help=f"stream rate (repeatable; 0 = off); streams: {', '.join(DEFAULT_RATES_HZ)}")
+    g.add_argument("--gcs-tlog", help="write the ground-station link to this .tlog")
+    g.add_argument("--origin", type=_origin, default=DEFAULT_ORIGIN, metavar="LAT,LON",
+                   help="latitude, longitude (deg) of the local origin and home position "
+                        f"(default {DEFAULT_ORIGIN[0]},{DEFAULT_ORIGIN[1]})")
+    g.add_argument("--disarmed", action="store_true", help="start disarmed (default: armed)")
+    g.add_argument("--mode", choices=list(_MODES), default=MODE_NAMES[AUTO],
+                   help="mode at start (default AUTO: the scenario's reference)")
+    g.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key file (64 hex digits or a "
+                   "passphrase); the plant needs the same one")
+
+
+def build(args, node, key: bytes | None) -> GcsService | None:
+    """The service the options ask for (None with --no-gcs); OSError if its port cannot be bound."""
+    node.vehicle.arm(not args.disarmed)
+    node.vehicle.set_mode(_MODES[args.mode])
+    node.vehicle.notices.clear()  # the start state is no change
+    if args.no_gcs:
+        return None
+    rates = dict(DEFAULT_RATES_HZ, **dict(args.gcs_rate))
+    link = GcsLink(args.gcs or [DEFAULT_ENDPOINT], args.gcs_port, Tlog(args.gcs_tlog) if args.gcs_tlog else None)
+    return GcsService(GroundStation(node, args.origin, rates, key), link)
+
+
+def _endpoint(text: str):
+    try:
+        return parse_endpoint(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _rate(text: str):
+    try:
+        return parse_rate(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _origin(text: str) -> tuple[float, float]:
+    try:
+        lat, lon = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--origin {text!r}: expected LAT,LON in degrees") from None
+    if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
+        raise argparse.ArgumentTypeError(f"--origin {text!r}: latitude must be -90..90, longitude -180..180")
+    return lat, lon

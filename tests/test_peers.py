@@ -1,0 +1,156 @@
+"""Processes coming and going: the launcher (`msv-hil run`) leaves nothing behind, on success,
+on a child's failure and on Ctrl-C; a port already in use is said clearly, exit status 2.
+
+(Peers killed mid-run, the failsafe and the watchdog, are in tests/test_link.py.)
+"""
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import time
+
+import psutil
+import pytest
+
+from bridge import launch
+from bridge.link import LOOPBACK, free_udp_ports
+from bridge.scenario import load
+from tests.procs import Procs
+
+CHILDREN = ("autopilot.process", "plant_sim.process", "bridge.faultproxy")
+
+
+def _run_args(out, duration: str) -> tuple[str, ...]:
+    return ("bridge.cli", "run", "paper", "--clock", "realtime", "--duration", duration, "--loss", "0.1",
+            "--compare", "none", "--no-telemetry", "--out", str(out))
+
+
+def _children_up(launcher, out, timeout: float = 60.0) -> list[psutil.Process]:
+    """The launcher's children, once one of each of CHILDREN runs and the plant has logged link
+    traffic to out/hil.tlog (neither has an event to wait on: both are read until so)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        assert launcher.p.poll() is None, launcher.output("err")
+        try:
+            kids = psutil.Process(launcher.pid).children(recursive=True)
+            lines = [" ".join(k.cmdline()) for k in kids]
+        except psutil.NoSuchProcess:
+            continue
+        tlog = out / "hil.tlog"
+        if all(any(name in line for line in lines) for name in CHILDREN) and tlog.exists() and tlog.stat().st_size:
+            return kids
+        time.sleep(0.05)
+    raise TimeoutError(f"children of {launcher.pid} not all up in {timeout} s")
+
+
+def _alive(kids: list[psutil.Process]) -> list[psutil.Process]:
+    out = []
+    for k in kids:
+        try:
+            if k.is_running() and k.status() != psutil.STATUS_ZOMBIE:
+                out.append(k)
+        except psutil.NoSuchProcess:
+            pass
+    return out
+
+
+def _mentioning(path) -> list[int]:
+    """Processes whose command line names `path` (every child of a run names its output directory)."""
+    found = []
+    for p in psutil.process_iter(["pid", "cmdline"]):
+        if any(str(path) in a for a in (p.info["cmdline"] or [])) and p.pid != os.getpid():
+            found.append(p.pid)
+    return found
+
+
+def test_launcher_stops_every_child_on_success(tmp_path):
+    out = tmp_path / "run"
+    with Procs() as procs:
+        launcher = procs.start(*_run_args(out, "3"))
+        kids = _children_up(launcher, out)
+        assert launcher.p.wait(timeout=120) == 0, launcher.output("err")
+    assert _alive(kids) == [] and _mentioning(out) == []
+    assert (out / "metrics.json").exists()
+
+
+def test_launcher_stops_every_child_when_one_fails(tmp_path):
+    out = tmp_path / "run"
+    with Procs() as procs:
+        launcher = procs.start(*_run_args(out, "60"))
+        kids = _children_up(launcher, out)
+        plant = next(k for k in kids if "plant_sim.process" in " ".join(k.cmdline()))
+        plant.send_signal(signal.SIGKILL)
+        assert launcher.p.wait(timeout=60) == 1
+        assert any("msv-plant failed with status -9" in line for line in launcher.output("err"))
+    assert _alive(kids) == [] and _mentioning(out) == []
+
+
+@pytest.mark.parametrize("whole_group", [False, True], ids=["kill -INT launcher", "Ctrl-C on a terminal"])
+def test_launcher_stops_every_child_on_ctrl_c(tmp_path, whole_group):
+    """SIGINT to `msv-hil run` alone, or to its whole process group as a terminal's Ctrl-C sends it."""
+    out = tmp_path / "run"
+    with Procs() as procs:
+        launcher = procs.start(*_run_args(out, "60"), new_session=whole_group)
+        kids = _children_up(launcher, out)
+        if whole_group:
+            os.killpg(launcher.pid, signal.SIGINT)
+        else:
+            os.kill(launcher.pid, signal.SIGINT)
+        assert launcher.p.wait(timeout=60) == 130
+        err = launcher.output("err")
+        assert any("interrupted" in line for line in err) and not any("Traceback" in line for line in err), err
+    assert _alive(kids) == [] and _mentioning(out) == []
+    for record in ("plant.json", "autopilot.json", "faults.json"):  # stopped, not killed: each saved its record
+        assert (out / "records" / record).exists(), record
+
+
+@pytest.mark.parametrize("module,port_option,peer_option", [
+    ("plant_sim.process", "--port", "--autopilot-port"),
+    ("autopilot.process", "--port", "--plant-port"),
+])
+def test_port_in_use_is_said_clearly_with_exit_2(tmp_path, module, port_option, peer_option):
+    taken = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    taken.bind((LOOPBACK, 0))
+    port = taken.getsockname()[1]
+    try:
+        with Procs() as procs:
+            p = procs.start(module, "--scenario", load("paper").file, port_option, str(port),
+                            peer_option, str(free_udp_ports(1)[0]), "--out", str(tmp_path))
+            assert p.p.wait(timeout=60) == 2
+            err = " ".join(p.output("err"))
+    finally:
+        taken.close()
+    assert f"cannot bind UDP 127.0.0.1:{port}" in err and "in use" in err
+
+
+def test_fault_proxy_port_in_use_exits_2():
+    taken = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    taken.bind((LOOPBACK, 0))
+    port = taken.getsockname()[1]
+    a, b, c = free_udp_ports(3)
+    try:
+        with Procs() as procs:
+            p = procs.start("bridge.faultproxy", "--plant-port", str(a), "--autopilot-port", str(b),
+                            "--plant-side-port", str(port), "--autopilot-side-port", str(c))
+            assert p.p.wait(timeout=60) == 2
+            err = " ".join(p.output("err"))
+    finally:
+        taken.close()
+    assert f"cannot bind UDP 127.0.0.1:{port}" in err and "in use" in err
+
+
+def test_launcher_says_a_child_refused_its_port_with_status_2(tmp_path):
+    """What `msv-hil run` does when a port it picked is taken before the child binds it."""
+    taken = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    taken.bind((LOOPBACK, 0))
+    try:
+        with launch.Children() as kids:
+            p = kids.start(["autopilot.process", "--scenario", load("paper").file, "--port",
+                            str(taken.getsockname()[1]), "--plant-port", str(free_udp_ports(1)[0]),
+                            "--out", str(tmp_path)])
+            with pytest.raises(launch.LaunchError) as err:
+                launch.wait_ready(p, "msv-autopilot")
+    finally:
+        taken.close()
+    assert err.value.exit_status == 2 and "msv-autopilot exited before it was ready (status 2)" in str(err.value)
