@@ -26,9 +26,9 @@ class GcsService:
         self.link = link
         self.next_service = 0.0
         self.calls = 0
-        self.busy_s = 0.0  # wall time spent in service(): what the link costs the loop
+        self.busy_s = 0.0  # wall time spent in service() while the control loop ran: its cost to the loop
 
-    def service(self, now: float) -> None:
+    def service(self, now: float, loop_running: bool) -> None:
         t0 = time.perf_counter()
         ground, link = self.ground, self.link
         for datagram in link.receive():
@@ -37,8 +37,9 @@ class GcsService:
         for frame in ground.periodic(now):
             link.send(frame)
         self.next_service = now + SERVICE_PERIOD_S
-        self.calls += 1
-        self.busy_s += time.perf_counter() - t0
+        if loop_running:
+            self.calls += 1
+            self.busy_s += time.perf_counter() - t0
 
     def as_dict(self) -> dict:
         return {**self.ground.counts(), "link": self.link.as_dict(),

@@ -49,7 +49,7 @@ class GroundStation:
             self.codec.sign(key, READ_ONLY)
         self.streams = Streams(rates_hz)
         self.reporter = Reporter(self.codec, node, origin)
-        self.commands = Commands(self.codec, self.vehicle, self.streams, self.reporter)
+        self.commands = Commands(self.codec, self.vehicle, self.streams, self.reporter, origin)
         self.missions = MissionProtocol(self.codec, self.vehicle, origin)
         self.refused: Counter[str] = Counter()  # valid frames not acted on, by cause
         self.ignored: Counter[str] = Counter()

@@ -12,8 +12,8 @@ Download: MISSION_REQUEST_LIST -> MISSION_COUNT(n) -> MISSION_REQUEST_INT(seq) o
 MISSION_REQUEST(seq) -> MISSION_ITEM_INT(seq), the items as uploaded. Other mission
 types (fence, rally) are empty.
 
-Guided target (ArduPilot's convention, what MAVProxy's ``guided`` and QGroundControl's
-"go to location" send): a MISSION_ITEM_INT with ``current = 2`` outside an upload ->
+Guided target (ArduPilot's convention, what MAVProxy's ``guided`` sends): a
+MISSION_ITEM_INT with ``current = 2`` outside an upload ->
 ``Vehicle.set_guided_target`` and MISSION_ACK ACCEPTED.
 """
 from __future__ import annotations

@@ -75,7 +75,7 @@ class AutopilotProcess:
                 link.send(node.codec.heartbeat(*heartbeat_fields(node.vehicle, self.failsafe)))
                 self.next_heartbeat = now + self.heartbeat_period
             if gcs and now >= gcs.next_service:
-                gcs.service(now)
+                gcs.service(now, loop_running=self.last_telemetry is not None and not self.failsafe)
 
     def _set_failsafe(self, on: bool, text: str) -> None:
         self.failsafe = on

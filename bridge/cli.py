@@ -53,7 +53,8 @@ def cmd_run(args) -> int:
     if args.duration is not None:
         sc = sc.with_duration(args.duration)
     if args.vessels < 1 or (args.vessels > 1 and args.transport != "mavlink"):
-        raise ConfigError(f"--vessels {args.vessels}: a fleet needs at least 1 vessel and --transport mavlink")
+        raise ConfigError("command line", f"--vessels {args.vessels}",
+                          "a fleet needs at least 1 vessel and --transport mavlink")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     main = execute(sc, args.controller, args.transport, args.clock, out, args.vessels, not args.no_telemetry,

@@ -95,7 +95,8 @@ def plot(rows: list[dict], path: Path) -> None:
     share.plot(loss, [r["setpoints_applied"] / max(1, r["setpoints_sent"]) for r in rows], "^:", color="tab:gray")
     share.set_ylabel("set-points applied / sent", color="tab:gray")
     share.set_ylim(0, 1.05)
-    ax.set_title("Tracking against link loss (real time)")
+    burst = rows[-1]["burst"]
+    ax.set_title("Tracking against link loss (real time" + (f", bursts of {burst:g})" if burst > 1 else ")"))
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

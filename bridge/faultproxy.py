@@ -14,7 +14,7 @@ per direction from a generator seeded with `--seed`:
 - reorder: with probability `reorder` a datagram is held `reorder_ms` longer, so the
   ones after it overtake it.
 
-It prints `READY X` once both sockets are bound, and on SIGTERM writes what it did
+It prints `READY X Y` once both sockets are bound, and on SIGTERM writes what it did
 (per direction: received, forwarded, lost, duplicated, reordered) to `--stats`.
 """
 from __future__ import annotations

@@ -196,6 +196,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.queue < 1 or args.await_loggers < 0:
         print("msv-bridge: --queue must be at least 1 and --await-loggers at least 0", file=sys.stderr)
         return 2
+    try:
+        zenoh.KeyExpr(f"msv-bridge/{args.name}/stats")
+    except zenoh.ZError:
+        print(f"msv-bridge: --name {args.name!r} cannot be part of a zenoh key", file=sys.stderr)
+        return 2
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 21)
     try:

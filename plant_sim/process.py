@@ -199,6 +199,9 @@ def main(argv: list[str] | None = None) -> int:
     if not 1 <= args.system_id <= 254:
         print(f"msv-plant: --system-id {args.system_id}: must be 1..254", file=sys.stderr)
         return 2
+    if args.tap is not None and not 1 <= args.tap <= 65535:
+        print(f"msv-plant: --tap {args.tap}: must be a UDP port 1..65535", file=sys.stderr)
+        return 2
     try:
         key = load_signing_key(args.signing_key) if args.signing_key else None
         link = UdpLink(args.port, args.autopilot_port, Tlog(args.tlog) if args.tlog else None)

@@ -63,3 +63,16 @@ def test_readme_main_job_runs_as_written(tmp_path):
     for name in ("metrics.json", "timeseries.csv", "hil.tlog"):
         assert (out / name).exists() and str(out / name).split(str(tmp_path) + "/")[1] in r.stdout
     assert len(list((out / "figures").glob("*.png"))) == 7
+
+
+def test_benchmarks_page_is_the_bench_output():
+    """docs/benchmarks.md is what `msv-hil bench` renders from the committed benchmarks.json,
+    and the figures it shows are committed beside it."""
+    import json
+
+    from bridge.benchmarks.suite import report
+    results = json.loads((ROOT / "docs" / "benchmarks.json").read_text())
+    page = (ROOT / "docs" / "benchmarks.md").read_text()
+    assert page == report(results)
+    for fig in re.findall(r"\]\((figures/[^)]+\.png)\)", page):
+        assert (ROOT / "docs" / fig).exists(), fig

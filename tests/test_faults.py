@@ -129,8 +129,7 @@ def test_soak_two_minutes_bounded_at_every_loss_rate(tmp_path, burst):
     """The figure's runs (docs/reliability.md): 120 s real time per loss rate, errors after 60 s."""
     sc = load("paper").with_duration(120.0)
     rows = degradation.study(sc, tmp_path, burst=burst)
-    clean = rows[0]
     for r in rows:
         assert r["samples"] == sc.samples
-        assert r["max_position_error_m"] < clean["max_position_error_m"] + 1.0
-        assert r["rms_vs_clean"] < 3.0
+        assert r["max_position_error_m"] < 1.0  # bounded: a fifth of the circle's radius, after 60 s
+        assert r["rms_position_error_m"] < 0.25

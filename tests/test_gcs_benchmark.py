@@ -10,5 +10,5 @@ def test_gcs_benchmark_side_by_side():
     attached = r["runs"]["gcs_attached"][0]
     assert attached["client_messages"] > 0  # the ground station really was fed
     assert r["runs"]["no_gcs"][0]["gcs_frames_sent"] is None
-    # serving the link takes a small share of the loop's time (about 0.5 % measured here)
+    # serving the link takes a small share of the loop's time (about 0.3 % measured here, more in short runs)
     assert 0 < r["gcs_service_share"]["gcs_attached"] < 0.05

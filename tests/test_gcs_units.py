@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 
+from autopilot.geodesy import to_global
 from autopilot.ground_station import GroundStation
 from autopilot.mission import WaypointPath
 from autopilot.node import AutopilotNode
@@ -192,6 +193,20 @@ def test_guided_goes_to_the_target_and_holds_it():
     ref = loop.node.vehicle.reference
     assert isinstance(ref, WaypointPath) and ref.points[-1] == (2.0, -1.0)
     assert ref(ref.t_end + 1.0)[:4] == (2.0, -1.0, 0.0, 0.0)
+
+
+def test_reposition_enters_guided_and_goes_there():
+    loop = Loop()
+    loop.steps(5)
+    lat, lon = to_global(3.0, 4.0, loop.ground.reporter.origin)
+    reposition = loop.gcs.mav.command_int_encode(1, 1, mavlink.MAV_FRAME_GLOBAL_INT, mavlink.MAV_CMD_DO_REPOSITION,
+                                                 0, 0, -1, 0, 0, 0, int(lat * 1e7), int(lon * 1e7), 0.0)
+    ack, = loop.send(reposition)
+    assert ack.result == mavlink.MAV_RESULT_DENIED and loop.node.vehicle.mode == AUTO  # not GUIDED, no flag
+    reposition.param2 = mavlink.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE
+    ack, = loop.send(reposition)
+    assert ack.result == mavlink.MAV_RESULT_ACCEPTED and loop.node.vehicle.mode == GUIDED
+    assert loop.node.vehicle.reference.points[-1] == pytest.approx((3.0, 4.0), abs=0.02)
 
 
 # ----------------------------------------------------------------------------- bad input

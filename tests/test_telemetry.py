@@ -372,3 +372,17 @@ def test_project_imports_have_no_cycles():
     for m in graph:
         visit(m, [])
     assert "bridge.telemetry_bridge" in graph and "bridge.wire" in graph["bridge.telemetry_bridge"]
+
+
+@pytest.mark.parametrize("args, said", [
+    (["plant_sim.process", "--scenario", "paper", "--autopilot-port", "9", "--out", "o", "--tap", "70000"], "--tap"),
+    (["plant_sim.process", "--scenario", "paper", "--autopilot-port", "9", "--out", "o", "--system-id", "0"],
+     "--system-id"),
+    (["autopilot.process", "--scenario", "paper", "--plant-port", "9", "--out", "o", "--system-id", "255"],
+     "--system-id"),
+    (["bridge.cli", "run", "paper", "--out", "o", "--vessels", "2", "--transport", "inprocess"], "--vessels"),
+    (["bridge.telemetry_bridge", "--name", "a*b"], "--name"),
+], ids=["plant tap port", "plant system id", "autopilot system id", "fleet in process", "bridge name"])
+def test_bad_fleet_or_tap_option_is_reported(args, said, tmp_path):
+    r = subprocess.run([sys.executable, "-m", *args], capture_output=True, text=True, timeout=60, cwd=tmp_path)
+    assert r.returncode == 2 and said in r.stderr

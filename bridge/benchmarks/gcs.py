@@ -9,7 +9,9 @@
 Runs alternate between the cases (drift on a shared machine hits all alike); medians
 over `repeats`, the ratios of the medians to `no_gcs` and the median of the per-repeat
 ratios. Beside them the direct measure, free of run-to-run noise: the share of the loop's
-wall time the autopilot spent serving the ground-station link (`gcs_service_share`).
+wall time the autopilot spent serving the ground-station link while telemetry came
+(`gcs_service_share`; it includes the half second of the telemetry timeout after the
+plant's last step, so it reads high for short runs).
 `python -m bridge.benchmarks.gcs` prints it.
 """
 from __future__ import annotations
