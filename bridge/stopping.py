@@ -7,9 +7,14 @@ import signal
 import sys
 
 
+def _ignore(*_) -> None:
+    """A later signal. (Not SIG_IGN: one already delivered but not yet handled would then
+    raise OSError "ignored due to race condition" in the middle of the writing.)"""
+
+
 def _stop(*_) -> None:
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _ignore)
+    signal.signal(signal.SIGINT, _ignore)
     sys.exit(0)
 
 

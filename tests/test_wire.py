@@ -8,15 +8,15 @@ import numpy as np
 from hypothesis import given, settings, strategies as st
 
 from bridge.scenario import load
-from bridge.wire import (AUTOPILOT_COMPONENT, MSG_ODOMETRY, PLANT_COMPONENT, Codec, phi_scale, read_setpoint,
-                         read_telemetry)
+from bridge.wire import (AUTOPILOT_COMPONENT, MAX_TIME_USEC, MSG_ODOMETRY, PLANT_COMPONENT, Codec, phi_scale,
+                         read_setpoint, read_telemetry)
 from plant_sim.node import PlantNode
 
 finite = st.floats(-50, 50, allow_nan=False)
 
 
 @given(st.tuples(finite, finite, st.floats(-math.pi, math.pi), finite, finite, finite),
-       st.integers(0, 2**50))
+       st.integers(0, MAX_TIME_USEC))  # beyond the longest scenario, a time is refused as absurd
 def test_odometry_round_trip_is_float32(state, t_us):
     tx, rx = Codec(1, PLANT_COMPONENT), Codec(1, AUTOPILOT_COMPONENT)
     (m,) = rx.decode(tx.odometry(t_us, state))

@@ -15,7 +15,7 @@ import numpy as np
 
 from autopilot.node import build_autopilot
 from bridge import inprocess, launch
-from bridge.benchmarks import controller_step, floors, plant_step, plots
+from bridge.benchmarks import controller_step, floors, gcs, plant_step, plots, zenoh
 from bridge.progress import Progress
 from bridge.results import latency_summary, metrics
 from bridge.scenario import load
@@ -115,6 +115,13 @@ def bench_events(quick: bool) -> dict:
     return out
 
 
+def bench_zenoh(repeats: int, quick: bool) -> dict:
+    return {"latency": zenoh.bridge_latency(n=500 if quick else 2000),
+            "throughput": zenoh.bridge_throughput(seconds=1.0 if quick else 2.0),
+            "stalled_subscriber": zenoh.lockstep_with_stalled_subscriber(duration=20.0 if quick else 40.0,
+                                                                         repeats=repeats)}
+
+
 def run_all(out: Path, quick: bool = False) -> dict:
     repeats = 3 if quick else 5
     steps = [
@@ -127,7 +134,10 @@ def run_all(out: Path, quick: bool = False) -> dict:
         tmp = Path(tmpdir)
         steps += [("closed loops", lambda: bench_loops(repeats, tmp, quick)),
                   ("real-time latency", lambda: bench_latency(tmp, quick)),
-                  ("event-triggered vs periodic", lambda: bench_events(quick))]
+                  ("event-triggered vs periodic", lambda: bench_events(quick)),
+                  ("ground-station link", lambda: gcs.lockstep_with_and_without_gcs(
+                      duration=20.0 if quick else 40.0, repeats=repeats)),
+                  ("zenoh telemetry", lambda: bench_zenoh(repeats, quick))]
         progress = Progress("msv-hil bench")
         for i, (name, fn) in enumerate(steps):
             progress(i / len(steps))
@@ -207,6 +217,30 @@ def report(r: dict) -> str:
         lines.append(f"| {name} | {v['periodic']['setpoint_messages']} | {_f(v['periodic']['rms_position_error_m'])} | "
                      f"{v['paper']['setpoint_messages']} | {_f(v['paper']['rms_position_error_m'])} | "
                      f"{100 * v['savings']:.1f} % | {v['rms_ratio']:.3f} |")
+    g = r["ground-station link"]
+    lines += ["", "## Ground-station link: cost to the control loop", "",
+              f"Lockstep `{g['scenario']}` for {g['duration_s']:g} s, {g['repeats']} alternating repeats per case; "
+              "the share is the autopilot's own timing of its ground-station work.", "",
+              "| case | steps/s (median) | ratio to no link | paired ratio | share of loop time |", "|---|---|---|---|---|"]
+    for case, sps in g["steps_per_s"].items():
+        share = g["gcs_service_share"].get(case)
+        lines.append(f"| {case} | {sps:.0f} | {g['ratio_to_no_gcs'][case]:.2f} | "
+                     f"{g['paired_ratio_to_no_gcs'][case]:.2f} | {'-' if share is None else f'{100 * share:.2f} %'} |")
+    z = r["zenoh telemetry"]
+    lat, thr, st = z["latency"], z["throughput"], z["stalled_subscriber"]
+    b, f0, fp = lat["bridge_one_way_us"], lat["floor_zenoh"], lat["floor_zenoh_paced"]
+    lines += ["", "## Zenoh telemetry", "",
+              f"| what | figure | floor (same run) |", "|---|---|---|",
+              f"| bridge one-way, UDP in to subscriber, {lat['rate_hz']:g} Hz, p50 / p99 µs | "
+              f"{b['p50_us']:.0f} / {b['p99_us']:.0f} (lost {lat['lost']}) | raw zenoh RTT back to back "
+              f"{f0['rtt_p50_us']:.0f} / {f0['rtt_p99_us']:.0f}; paced at the same rate {fp['rtt_p50_us']:.0f} / "
+              f"{fp['rtt_p99_us']:.0f} (bridge p50 / paced one-way floor: "
+              f"{lat['ratio_p50_to_paced_floor_one_way']:.1f}) |",
+              f"| most samples/s to {thr['subscribers']} subscribers without loss | "
+              f"{thr['max_lossless_samples_per_s']:.0f} | - |",
+              f"| lockstep steps/s with bridge and logger, without / with a stalled subscriber | "
+              f"{st['steps_per_s']['without']:.0f} / {st['steps_per_s']['with_stalled']:.0f} "
+              f"(ratio {st['ratio_stalled_to_without']:.2f}) | - |"]
     rss = loops["lockstep_unpinned"]["peak_rss_kib"]
     lines += ["", "## Peak memory", "", "| process | peak RSS (MiB) |", "|---|---|",
               f"| msv-plant | {rss['plant'] / 1024:.1f} |", f"| msv-autopilot | {rss['autopilot'] / 1024:.1f} |", "",
