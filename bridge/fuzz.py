@@ -1,13 +1,16 @@
-"""Fuzzed datagrams for the plant-autopilot link, and a sender paced on the receiver's queue.
+"""Fuzzed datagrams for every UDP port of a run, and a sender paced on the receiver's queue.
 
 `python -m bridge.fuzz --plant-port P --autopilot-port A --count N --seed S` sends N
-datagrams into each port (real UDP on 127.0.0.1), drawn from `CATEGORIES`: random bytes,
-empty, truncated, bad CRC, bad flags, unknown message ids, and whole valid frames the
-receiver must not use (another system id, a message it does not take, NaN, Inf or absurd
-values). Every category names what the receiver must do with it: reject it in the parser
+datagrams into each port given (real UDP on 127.0.0.1; also `--gcs-port`, the autopilot's
+ground-station socket, and `--bridge-port`, msv-bridge's input), drawn from `CATEGORIES`:
+random bytes, empty, truncated, bad CRC, bad flags, unknown message ids, and whole valid
+frames the receiver must not use (another system id or target, a message it does not
+take, an unknown parameter, NaN, Inf or absurd values, a name no zenoh key can hold).
+Every category names what the receiver must do with it: reject it in the parser
 (`rejected`, by cause) or refuse the valid frame (`refused`, by cause), the counters of
-`metrics.json`. None of them is a usable set-point or telemetry sample, so a lockstep run
-under fuzz computes the same trajectory as one without.
+`metrics.json` (the bridge's: its stats). None of them is a usable set-point, telemetry
+sample, command or telemetry for zenoh, and none is answered, so a lockstep run under fuzz
+computes the same trajectory as one without.
 
 The sender keeps each receiver's socket queue (read from /proc/net/udp, Linux) under
 QUEUE_LIMIT bytes, so the kernel drops nothing and every datagram sent is one received.
@@ -26,32 +29,37 @@ import struct
 import sys
 import time
 
+from autopilot.parameters import PARAMS
 from bridge.link import LOOPBACK
 from bridge.wire import AUTOPILOT_COMPONENT, PLANT_COMPONENT, VESSEL_SYSTEM_ID, mavlink
 
-QUEUE_LIMIT = 256 * 1024  # bytes of kernel memory queued at the receiver before the sender waits
+# bytes of kernel memory queued at the receiver before the sender waits: under a third of a
+# socket's default receive buffer (net.core.rmem_default, 208 KiB; the ground-station socket has it)
+QUEUE_LIMIT = 64 * 1024
 DRAIN_TIMEOUT_S = 10.0  # at the end, wait this long at most for the receivers to read their queues
 _MARKERS = (mavlink.PROTOCOL_MARKER_V1, mavlink.PROTOCOL_MARKER_V2)
 _HEADER = struct.Struct("<BBBBBBBHB")
 _ABSURD = (math.nan, math.inf, -math.inf, 1e30, -1e30, 3.4e38)
 _COV = [0.0] * 21
 _MODE = mavlink.MAV_MODE_FLAG_SAFETY_ARMED | mavlink.MAV_MODE_FLAG_HIL_ENABLED | mavlink.MAV_MODE_FLAG_AUTO_ENABLED
+# who the frames pretend to come from: the receiver's peer (a ground station is system 255)
+SENDERS = {"plant": (VESSEL_SYSTEM_ID, AUTOPILOT_COMPONENT), "autopilot": (VESSEL_SYSTEM_ID, PLANT_COMPONENT),
+           "gcs": (255, mavlink.MAV_COMP_ID_MISSIONPLANNER), "bridge": (VESSEL_SYSTEM_ID, PLANT_COMPONENT)}
+_BAD_NAMES = (b"*", b"**", b"$*", b"a*b", b"x#y", b"q?", b"a//b", b"/", b"")  # wildcards, reserved, empty chunks
 
 
 class Forger:
-    """Builds fuzz datagrams for one receiver (`role` "plant" or "autopilot"), seeded."""
+    """Builds fuzz datagrams for one receiver (`role`, a key of CATEGORIES), seeded."""
 
     def __init__(self, role: str, seed: int):
         self.role = role
         self.rng = random.Random(f"{seed}/{role}")
-        # the frames pretend to come from the receiver's peer
-        peer = AUTOPILOT_COMPONENT if role == "plant" else PLANT_COMPONENT
-        self.mav = mavlink.MAVLink(None, srcSystem=VESSEL_SYSTEM_ID, srcComponent=peer)
-        self.peer = peer
+        self.system_id, self.peer = SENDERS[role]
+        self.mav = mavlink.MAVLink(None, srcSystem=self.system_id, srcComponent=self.peer)
 
     # -- valid frames ---------------------------------------------------------------
-    def _pack(self, msg, system_id: int = VESSEL_SYSTEM_ID) -> bytes:
-        self.mav.srcSystem = system_id
+    def _pack(self, msg, system_id: int | None = None) -> bytes:
+        self.mav.srcSystem = self.system_id if system_id is None else system_id
         self.mav.seq = self.rng.randrange(256)
         return msg.pack(self.mav)
 
@@ -109,7 +117,7 @@ class Forger:
         while (msgid := rng.randrange(1 << 24)) in mavlink.mavlink_map:
             pass
         body = rng.randbytes(rng.randrange(1, 256))
-        head = _HEADER.pack(mavlink.PROTOCOL_MARKER_V2, len(body), 0, 0, rng.randrange(256), VESSEL_SYSTEM_ID,
+        head = _HEADER.pack(mavlink.PROTOCOL_MARKER_V2, len(body), 0, 0, rng.randrange(256), self.system_id,
                             self.peer, msgid & 0xFFFF, msgid >> 16)
         return head + body + rng.randbytes(2)
 
@@ -117,9 +125,9 @@ class Forger:
         return self._pack(self._link_message(), self.rng.randrange(2, 256))
 
     def unexpected_message(self) -> bytes:
-        """A valid frame of the link's that this receiver does not take."""
+        """A valid frame of the link's that this receiver does not take (the ground station: telemetry)."""
         t = self.rng.randrange(10**7)
-        if self.role == "plant":
+        if self.role in ("plant", "gcs"):
             return self._pack(self._odometry(t))
         return self._pack(self.rng.choice((self._setpoint(t, 0.0, 0.0), self.mav.timesync_encode(t, t))))
 
@@ -151,9 +159,54 @@ class Forger:
             return self._pack(self._odometry(t, q=(bad, 0.0, 0.0, 0.0)))
         return self._pack(self._odometry(t, **{key: bad}))
 
+    def other_target(self) -> bytes:
+        """What would change the run (disarm, a mode, a gain, a mission, a go-to), addressed to
+        another system, or to our system's other components."""
+        rng, mav = self.rng, self.mav
+        system, component = rng.choice(((rng.randrange(2, 256), rng.choice((0, AUTOPILOT_COMPONENT))),
+                                         (VESSEL_SYSTEM_ID, rng.randrange(2, 256))))
+        return self._pack(rng.choice((
+            lambda: mav.command_long_encode(system, component, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0,
+                                            0, 0, 0, 0, 0, 0, 0),
+            lambda: mav.command_long_encode(system, component, mavlink.MAV_CMD_DO_SET_MODE, 0, 1, 4, 0, 0, 0, 0, 0),
+            lambda: mav.command_int_encode(system, component, mavlink.MAV_FRAME_GLOBAL_INT,
+                                           mavlink.MAV_CMD_DO_REPOSITION, 0, 0, -1, 1, 0, 0, 634520000, 103840000, 0),
+            lambda: mav.param_set_encode(system, component, b"BS_K11", 50.0, mavlink.MAV_PARAM_TYPE_REAL32),
+            lambda: mav.mission_clear_all_encode(system, component),
+            lambda: mav.mission_count_encode(system, component, 3),
+            lambda: mav.set_mode_encode(rng.randrange(2, 256), mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4)))())
+
+    def unknown_parameter(self) -> bytes:
+        """A parameter read for us by an id not in the table, or by an index beyond it."""
+        rng = self.rng
+        if rng.random() < 0.5:
+            param_id, index = f"XX_{rng.randrange(10**6)}".encode(), -1
+        else:
+            param_id, index = b"", rng.randrange(len(PARAMS), 1 << 15)
+        return self._pack(self.mav.param_request_read_encode(VESSEL_SYSTEM_ID, AUTOPILOT_COMPONENT, param_id, index))
+
+    def non_finite_value(self) -> bytes:
+        """A frame the bridge publishes field by field (a set-point, a named value, an attitude)
+        with a NaN or infinite field: JSON has no such numbers."""
+        rng = self.rng
+        bad = rng.choice((math.nan, math.inf, -math.inf))
+        t = rng.randrange(10**7)
+        return self._pack(rng.choice((
+            lambda: self._setpoint(t, bad, 0.0),
+            lambda: self.mav.named_value_float_encode(t // 1000, b"TRK_ERR", bad),
+            lambda: self.mav.attitude_encode(t // 1000, 0.0, 0.0, bad, 0.0, 0.0, 0.0)))())
+
+    def bad_key_name(self) -> bytes:
+        """A named value whose name no concrete zenoh key can hold (a wildcard, '#', '?', an empty chunk)."""
+        rng = self.rng
+        name, t = rng.choice(_BAD_NAMES), rng.randrange(10**7) // 1000
+        if rng.random() < 0.5:
+            return self._pack(self.mav.named_value_float_encode(t, name, rng.uniform(-1, 1)))
+        return self._pack(self.mav.named_value_int_encode(t, name, rng.randrange(100)))
+
 
 # category -> (counter, cause) the receiver must count it under; cause None: any cause
-COMMON = {
+MALFORMED = {
     "random bytes": ("rejected", None),
     "garbage": ("rejected", "bad prefix"),
     "empty": ("rejected", "empty datagram"),
@@ -161,13 +214,19 @@ COMMON = {
     "bad crc": ("rejected", "bad crc"),
     "bad flags": ("rejected", "bad flags"),
     "unknown message id": ("rejected", "unknown message id"),
-    "wrong system id": ("refused", "wrong system id"),
-    "unexpected message": ("refused", "unexpected message"),
 }
+COMMON = {**MALFORMED, "wrong system id": ("refused", "wrong system id"),
+          "unexpected message": ("refused", "unexpected message")}
 CATEGORIES = {
     "plant": {**COMMON, "bad set-point": ("refused", "non-finite or out-of-range set-point"),
               "future set-point": ("refused", "set-point from the future")},
     "autopilot": {**COMMON, "bad telemetry": ("refused", "non-finite or out-of-range telemetry")},
+    "gcs": {**MALFORMED, "other target": ("refused", "for another system or component"),
+            "unknown parameter": ("refused", "unknown parameter"),
+            "unexpected message": ("refused", "unhandled ODOMETRY")},
+    "bridge": {**MALFORMED, "bad telemetry": ("refused", "invalid telemetry"),
+               "non-finite value": ("refused", "non-finite value"),
+               "bad key name": ("refused", "name not usable in a key")},
 }
 
 
@@ -221,11 +280,13 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m bridge.fuzz", description=__doc__.split("\n")[0])
     p.add_argument("--plant-port", type=int, help="the plant's UDP port on 127.0.0.1")
     p.add_argument("--autopilot-port", type=int, help="the autopilot's UDP port on 127.0.0.1")
+    p.add_argument("--gcs-port", type=int, help="the autopilot's ground-station UDP port on 127.0.0.1")
+    p.add_argument("--bridge-port", type=int, help="msv-bridge's UDP port on 127.0.0.1")
     p.add_argument("--count", type=int, default=50_000, help="datagrams into each port")
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args(argv)
-    targets = {role: port for role, port in (("plant", args.plant_port), ("autopilot", args.autopilot_port))
-               if port is not None}
+    targets = {role: port for role, port in (("plant", args.plant_port), ("autopilot", args.autopilot_port),
+                                             ("gcs", args.gcs_port), ("bridge", args.bridge_port)) if port is not None}
     t0 = time.monotonic()
     report = fuzz(targets, args.count, args.seed)
     report["seconds"] = time.monotonic() - t0

@@ -221,7 +221,7 @@ def collect(sc: Scenario, controller: str, clock: str, rec: Path, wall: float) -
     counts = {"plant": plant_info["plant"], "autopilot": ap_info["autopilot"],
               "link_plant_end": plant_info["link"], "link_autopilot_end": ap_info["link"],
               "watchdog_trips": plant_info["watchdog_trips"], "failsafe_entries": ap_info["failsafe_entries"],
-              "overruns": plant_info["overruns"], "resends": plant_info["resends"],
+              "overruns": plant_info["overruns"], "resends": plant_info["resends"], "gcs": ap_info["gcs"],
               "peak_rss_kib": {"plant": plant_info["peak_rss_kib"], "autopilot": ap_info["peak_rss_kib"]},
               "launch_wall_time_s": wall}
     return RunResult(sc, controller, "mavlink", clock, load(rec / "plant.npz"), load(rec / "plant_setpoints.npz"),

@@ -1,10 +1,12 @@
-"""Fuzzed datagrams into both ends of a lockstep run: nothing crashes, nothing used, all counted.
+"""Fuzzed datagrams into every port of a lockstep run: nothing crashes, nothing used, all counted.
 
-A separate process (`bridge.fuzz`) sends 50,000 datagrams into the plant's port and
-50,000 into the autopilot's, as fast as their queues drain, while plant and autopilot run
-lockstep on real UDP. None of the fuzz is a usable set-point or telemetry sample, so the
-trajectory must be the in-process one bit for bit, and every fuzz datagram must be counted
-in metrics.json under the cause its category names.
+Separate processes (`bridge.fuzz`) send 50,000 datagrams into the plant's port and 50,000
+into the autopilot's, 10,000 into the autopilot's ground-station port and 50,000 into
+msv-bridge's input, as fast as their queues drain, while plant and autopilot run lockstep on
+real UDP, the plant tapping to the bridge and the ground-station stream going there too. None
+of the fuzz is a usable set-point, telemetry sample or command, so the trajectory must be the
+in-process one bit for bit; every fuzz datagram must be counted under the cause its category
+names (metrics.json; the bridge's stats), and the bridge must publish nothing but the run.
 """
 from __future__ import annotations
 
@@ -16,55 +18,73 @@ import pytest
 
 from bridge import inprocess, launch
 from bridge.fuzz import CATEGORIES, Forger, make
-from bridge.link import free_udp_ports
+from bridge.link import free_tcp_ports, free_udp_ports
 from bridge.results import write_metrics
 from bridge.scenario import load
+from bridge.zenoh_session import loopback
 from plant_sim.node import PlantNode
 from tests.procs import Procs
 
 PER_PORT = 50_000
+GCS_COUNT = 10_000  # the ground-station socket is read 64 datagrams every 20 ms: 3,200 a second at most
+COUNTS = {"plant": PER_PORT, "autopilot": PER_PORT, "gcs": GCS_COUNT, "bridge": PER_PORT}
+FUZZERS = (("plant", "autopilot"), ("gcs",), ("bridge",))  # one process each, so that each goes at its ports' pace
 # refusals the link's own traffic causes in lockstep (answers to resent telemetry)
-LEGIT_CAUSES = {"plant": {"stale or duplicate set-point"}, "autopilot": {"repeated telemetry"}}
+LEGIT_CAUSES = {"plant": {"stale or duplicate set-point"}, "autopilot": {"repeated telemetry"}, "gcs": set(),
+                "bridge": set()}
+TRACKING = {"TRK_ERR", "EVENTS_U", "EVENTS_R", "SETPOINTS"}  # the autopilot's named values
 
 
 @pytest.fixture(scope="module")
 def fuzzed(tmp_path_factory):
-    """A lockstep run fuzzed on both ports, stopped once the fuzz is done: (report, metrics, result)."""
+    """A lockstep run with its bridge, fuzzed on every port, stopped once the fuzz is done."""
     tmp = tmp_path_factory.mktemp("fuzz")
     sc = load("paper")
     plant_port, ap_port = free_udp_ports(2)
     rec = tmp / "records"
     common = ("--scenario", sc.file, "--duration", "3600", "--clock", "lockstep", "--out", str(rec))
-    # liveness timeouts well above any stall a shared CPU gives, so that only the fuzz could trip them
     with Procs() as procs:
+        # a queue that holds the whole fuzz: the bridge's own drops are tested in tests/test_telemetry.py
+        bridge = procs.start("bridge.telemetry_bridge", "--listen", loopback(free_tcp_ports(1)[0]),
+                             "--queue", str(4 * PER_PORT), "--stats", str(tmp / "bridge.json"))
+        tap_port = int(bridge.wait_for("READY").split()[1])
+        # liveness timeouts well above any stall a shared CPU gives, so that only the fuzz could trip them
         ap = procs.start("autopilot.process", *common, "--port", str(ap_port), "--plant-port", str(plant_port),
-                         "--telemetry-timeout", "5")
-        ap.wait_for("READY")
+                         "--telemetry-timeout", "5", "--gcs", f"127.0.0.1:{tap_port}")
+        gcs_port = int(ap.wait_for("READY").split()[3])
         plant = procs.start("plant_sim.process", *common, "--port", str(plant_port),
-                            "--autopilot-port", str(ap_port), "--watchdog-timeout", "5")
+                            "--autopilot-port", str(ap_port), "--watchdog-timeout", "5", "--tap", str(tap_port))
         plant.wait_for("READY")
-        fuzz = procs.start("bridge.fuzz", "--plant-port", str(plant_port), "--autopilot-port", str(ap_port),
-                           "--count", str(PER_PORT), "--seed", "8")
-        report = json.loads(fuzz.wait_for("DONE", timeout=180).split(" ", 1)[1])
-        alive = plant.p.poll() is None and ap.p.poll() is None  # the run outlasted the fuzz
-        statuses = plant.stop(), ap.stop()
-        errors = plant.output("err") + ap.output("err")
+        ports = {"plant": plant_port, "autopilot": ap_port, "gcs": gcs_port, "bridge": tap_port}
+        fuzzers = [procs.start("bridge.fuzz", *(a for role in roles for a in (f"--{role}-port", str(ports[role]))),
+                               "--count", str(COUNTS[roles[0]]), "--seed", "8") for roles in FUZZERS]
+        report = {}
+        for fuzz in fuzzers:
+            report.update(json.loads(fuzz.wait_for("DONE", timeout=180).split(" ", 1)[1]))
+        ends = (plant, ap, bridge)
+        alive = all(p.p.poll() is None for p in ends)  # the run outlasted the fuzz
+        statuses = tuple(p.stop() for p in ends)  # the bridge last: it sees all the others sent
+        errors = [line for p in ends for line in p.output("err")]
     n = len(np.load(rec / "plant.npz")["t"])
     result = launch.collect(sc.with_duration(n * sc.sensor_period), "paper", "lockstep", rec, math.nan)
     write_metrics(result, tmp / "metrics.json")
     return {"report": report, "alive": alive, "statuses": statuses, "errors": errors,
-            "metrics": json.loads((tmp / "metrics.json").read_text()), "result": result, "scenario": sc}
+            "metrics": json.loads((tmp / "metrics.json").read_text()), "result": result, "scenario": sc,
+            "bridge": json.loads((tmp / "bridge.json").read_text())}
 
 
 def test_both_ends_survive_the_fuzz(fuzzed):
     r = fuzzed["report"]
-    assert sum(r["plant"]["sent"].values()) == PER_PORT and sum(r["autopilot"]["sent"].values()) == PER_PORT
-    assert fuzzed["alive"], "plant or autopilot ended before the fuzz did"
-    assert fuzzed["statuses"] == (0, 0)  # both stopped on SIGTERM, cleanly
+    assert {role: sum(r[role]["sent"].values()) for role in COUNTS} == COUNTS
+    assert fuzzed["alive"], "plant, autopilot or bridge ended before the fuzz did"
+    assert fuzzed["statuses"] == (0, 0, 0)  # all stopped on SIGTERM, cleanly
     assert not [e for e in fuzzed["errors"] if "Traceback" in e or "Error" in e], fuzzed["errors"]
-    assert r["plant"]["drops"] == 0 and r["autopilot"]["drops"] == 0  # every datagram sent was received
+    assert {role: r[role]["drops"] for role in COUNTS} == dict.fromkeys(COUNTS, 0)  # every datagram was received
+    assert fuzzed["bridge"]["dropped"] == 0
     c = fuzzed["metrics"]["counts"]
     assert (c["watchdog_trips"], c["failsafe_entries"], c["autopilot"]["restarts"]) == (0, 0, 0)
+    g = c["gcs"]  # no command, mode, parameter or mission from the fuzz was taken
+    assert (g["armed"], g["mode"], g["parameter_writes"], g["commands"], g["missions"]) == (True, "AUTO", 0, {}, {})
 
 
 def test_trajectory_is_unchanged_by_the_fuzz(fuzzed):
@@ -81,10 +101,20 @@ def test_trajectory_is_unchanged_by_the_fuzz(fuzzed):
     np.testing.assert_array_equal(applied[:len(ref_applied)], ref_applied[:len(applied)])
 
 
-@pytest.mark.parametrize("role", ["plant", "autopilot"])
-def test_every_fuzz_datagram_is_counted_by_cause_in_metrics(fuzzed, role):
+def test_fuzz_into_the_bridge_publishes_nothing_but_the_run(fuzzed):
+    published = fuzzed["bridge"]["published"]
+    n = len(fuzzed["result"].states["t"])
+    assert n - 1 <= published["msv/1/state"] <= n  # (the plant's stop may fall between record and tap)
+    applied = fuzzed["metrics"]["counts"]["plant"]["setpoints_applied"]
+    assert applied - 1 <= published["msv/1/setpoint"] <= applied
+    assert all(key.startswith("msv/1/") for key in published), published
+    assert {key.split("/")[-1] for key in published if "/tracking/" in key} <= TRACKING, published
+
+
+@pytest.mark.parametrize("role", list(COUNTS))
+def test_every_fuzz_datagram_is_counted_by_cause(fuzzed, role):
     sent = fuzzed["report"][role]["sent"]
-    counts = fuzzed["metrics"]["counts"][role]
+    counts = fuzzed["bridge"] if role == "bridge" else fuzzed["metrics"]["counts"][role]  # the bridge: its stats
     rejected, refused = counts["rejected"], counts["refused"]
     expect_rejected = sum(n for c, n in sent.items() if CATEGORIES[role][c][0] == "rejected")
     assert sum(rejected.values()) == expect_rejected  # the link's own traffic is never rejected

@@ -44,11 +44,15 @@ def start_logger(procs: Procs, endpoint: str, out: Path, name: str):
     return log
 
 
-def start_vessel(procs: Procs, out: Path, tap_port: int, clock: str, duration: float, system_id: int = 1):
+def start_vessel(procs: Procs, out: Path, tap_port: int, clock: str, duration: float, system_id: int = 1,
+                 gcs: bool = False):
+    """Autopilot and plant, the plant tapping to the bridge; `gcs`: the autopilot's ground-station
+    stream goes to the bridge too (and nowhere else), as in `msv-hil run`."""
     plant_port, ap_port = free_udp_ports(2)
     common = ["--scenario", "paper", "--duration", repr(duration), "--clock", clock, "--out", str(out),
               "--system-id", str(system_id)]
-    ap = procs.start("autopilot.process", *common, "--port", str(ap_port), "--plant-port", str(plant_port))
+    ap = procs.start("autopilot.process", *common, "--port", str(ap_port), "--plant-port", str(plant_port),
+                     *(("--gcs", f"127.0.0.1:{tap_port}") if gcs else ()))
     ap.wait_for("READY")
     plant = procs.start("plant_sim.process", *common, "--port", str(plant_port), "--autopilot-port", str(ap_port),
                         "--tap", str(tap_port))

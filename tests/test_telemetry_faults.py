@@ -1,0 +1,151 @@
+"""Zenoh peers dying mid-run: `kill -9` of msv-bridge or of an msv-log during a real-time
+run (bridge, loggers, plant tapping to the bridge, the autopilot's ground-station stream into
+it, as `msv-hil run` starts them). The control loop runs on; a restarted logger picks up; the
+logs that survive hold every sample the bridge published (by sequence number) up to the fault.
+Every wait is for a line a process prints, never a sleep."""
+from __future__ import annotations
+
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bridge.link import free_tcp_ports
+from bridge.scenario import load
+from bridge.telemetry_log import read_jsonl
+from bridge.zenoh_session import loopback
+from tests.procs import Procs
+from tests.test_telemetry import start_bridge, start_logger, start_vessel, summary_of
+
+DURATIONS = [6.0, pytest.param(60.0, marks=pytest.mark.soak)]
+FLUSH_LOSS_S = 1.0  # a logger killed with SIGKILL keeps all but its last second (docs/telemetry.md)
+SUBSCRIBE_S = 0.5  # a new logger's subscription reaches the bridge within this of its READY
+
+
+def progress_at(fraction: float, n: int) -> int:
+    """The plant's PROGRESS line nearest below `fraction` of its `n` samples (it prints every n // 100)."""
+    step = max(1, n // 100)
+    return int(fraction * n) // step * step
+
+
+def seqs(records: list[dict], key: str) -> list[int]:
+    return [r["sample"]["seq"] for r in records if r["key"] == key]
+
+
+def check_loop_ran_on(plant, rec: Path, n: int, duration: float) -> dict:
+    """Every step ran, in real time, every copy to the bridge sent or counted; the plant's numbers."""
+    step = max(1, n // 100)
+    assert [int(line.split()[1]) for line in plant.output("out") if line.startswith("PROGRESS")] \
+        == list(range(0, n, step))
+    info = json.loads((rec / "plant.json").read_text())
+    ap = json.loads((rec / "autopilot.json").read_text())
+    assert len(np.load(rec / "plant.npz")["t"]) == n and ap["autopilot"]["telemetry_received"] == n
+    assert (info["watchdog_trips"], ap["failsafe_entries"]) == (0, 0)
+    tap = info["tap"]
+    assert tap["sent"] + sum(tap["errors"].values()) == n + info["plant"]["setpoints_applied"]
+    assert info["loop_seconds"] < duration + 1.0  # it never waited for the bridge
+    return {"loop_seconds": info["loop_seconds"], "overruns": info["overruns"], "tap": tap,
+            "gcs_send_errors": ap["gcs"]["link"]["send_errors"]}
+
+
+# -- the bridge killed --------------------------------------------------------------------------
+def bridge_killed_run(tmp: Path, duration: float) -> dict:
+    endpoint = loopback(free_tcp_ports(1)[0])
+    n = load("paper").with_duration(duration).samples
+    k_kill = progress_at(1 / 3, n)
+    with Procs() as procs:
+        bridge, tap_port = start_bridge(procs, endpoint, 1)
+        log = start_logger(procs, endpoint, tmp / "log", "log")
+        bridge.wait_for("LOGGERS 1")
+        ap, plant = start_vessel(procs, tmp / "rec", tap_port, "realtime", duration, gcs=True)
+        plant.wait_for(f"PROGRESS {k_kill} ", timeout=duration + 30)
+        t_kill = time.time()
+        bridge.kill9()
+        plant.wait_for("DONE", timeout=duration + 30)
+        ran_on_s = time.time() - t_kill
+        assert plant.p.wait(30) == 0
+        ap.stop()
+        assert log.stop() == 0  # the logger outlives its bridge and still ends cleanly
+        summary = summary_of(log)
+    loop = check_loop_ran_on(plant, tmp / "rec", n, duration)
+    return {"tmp": tmp, "n": n, "k_kill": k_kill, "t_kill": t_kill, "ran_on_s": ran_on_s, "loop": loop,
+            "summary": summary, "records": read_jsonl(tmp / "log" / "telemetry.jsonl")}
+
+
+@pytest.mark.parametrize("duration", DURATIONS)
+def test_bridge_killed_the_loop_runs_on_and_the_logger_holds_all_it_published(tmp_path, duration):
+    run = bridge_killed_run(tmp_path, duration)
+    assert run["ran_on_s"] > 0.5 * duration  # the loop's last two thirds came after the kill
+    keys = run["summary"]["keys"]
+    states = seqs(run["records"], "msv/1/state")
+    assert states == list(range(len(states)))  # from the first sample to the kill, no holes
+    for key, k in keys.items():
+        if key.startswith("msv/"):
+            assert (k["first_seq"], k["gaps"], k["out_of_order"]) == (0, 0, 0), (key, k)
+            # the bridge's last counters (1 s before the kill at most) name nothing the log lacks
+            assert k.get("missing", 0) <= 0, (key, k)
+    assert keys["msv/1/state"]["bridge_published"] > 0 and keys["msv/1/heartbeat"]["samples"] > 0
+    last = [r["sample"]["t_wall"] for r in run["records"] if r["key"] == "msv/1/state"][-1]
+    assert last > run["t_kill"] - 0.5  # and it has the samples up to the kill
+
+
+# -- a logger killed and restarted, another kept ---------------------------------------------------
+def logger_killed_run(tmp: Path, duration: float) -> dict:
+    endpoint = loopback(free_tcp_ports(1)[0])
+    n = load("paper").with_duration(duration).samples
+    with Procs() as procs:
+        bridge, tap_port = start_bridge(procs, endpoint, 2)
+        kept = start_logger(procs, endpoint, tmp / "kept", "kept")
+        killed = start_logger(procs, endpoint, tmp / "killed", "killed")
+        bridge.wait_for("LOGGERS 2")
+        ap, plant = start_vessel(procs, tmp / "rec", tap_port, "realtime", duration, gcs=True)
+        plant.wait_for(f"PROGRESS {progress_at(1 / 4, n)} ", timeout=duration + 30)
+        t_kill = time.time()
+        killed.kill9()
+        restarted = start_logger(procs, endpoint, tmp / "restarted", "restarted")
+        t_ready = time.time()
+        plant.wait_for("DONE", timeout=duration + 30)
+        assert plant.p.wait(30) == 0
+        ap.stop()
+        bridge.stop()
+        final = summary_of(bridge)
+        summaries = {}
+        for name, log in (("kept", kept), ("restarted", restarted)):
+            log.wait_for("BRIDGE FINAL")
+            log.stop()
+            summaries[name] = summary_of(log)
+    loop = check_loop_ran_on(plant, tmp / "rec", n, duration)
+    records = {name: read_jsonl(tmp / name / "telemetry.jsonl") for name in ("kept", "killed", "restarted")}
+    return {"n": n, "t_kill": t_kill, "t_ready": t_ready, "final": final, "summaries": summaries,
+            "records": records, "loop": loop}
+
+
+def hole(run: dict, key: str) -> list[int]:
+    """Sequence numbers of `key` that neither the killed logger nor its restarted successor holds."""
+    held = set(seqs(run["records"]["killed"], key)) | set(seqs(run["records"]["restarted"], key))
+    return sorted(set(range(run["final"]["published"][key])) - held)
+
+
+@pytest.mark.parametrize("duration", DURATIONS)
+def test_logger_killed_a_restarted_one_picks_up_and_a_kept_one_misses_nothing(tmp_path, duration):
+    run = logger_killed_run(tmp_path, duration)
+    final, n = run["final"], run["n"]
+    assert final["published"]["msv/1/state"] == n and final["dropped"] == 0
+    for key, published in final["published"].items():  # the logger alive throughout holds everything
+        k = run["summaries"]["kept"]["keys"][key]
+        assert (k["samples"], k["first_seq"], k["last_seq"], k["gaps"], k["missing"]) \
+            == (published, 0, published - 1, 0, 0), (key, k)
+    restarted = seqs(run["records"]["restarted"], "msv/1/state")
+    assert restarted == list(range(restarted[0], n)) and restarted[0] < n - 100  # picked up, mid-run, no gaps
+    assert run["summaries"]["restarted"]["gaps"] == 0
+    t_wall = {(r["key"], r["sample"]["seq"]): r["sample"]["t_wall"] for r in run["records"]["kept"]
+              if r["key"].startswith("msv/")}
+    for key in final["published"]:  # the two hold all but one stretch: while no logger ran
+        missing = hole(run, key)
+        if missing:
+            assert missing == list(range(missing[0], missing[-1] + 1)), (key, missing)
+        for seq in missing:
+            assert run["t_kill"] - FLUSH_LOSS_S < t_wall[key, seq] < run["t_ready"] + SUBSCRIBE_S, (key, seq)
+    assert hole(run, "msv/1/state")  # there was a stretch with no logger (the check above did check something)
