@@ -8,10 +8,9 @@ the `.tlog` if one is given.
 """
 from __future__ import annotations
 
-import socket
 from collections import Counter
 
-from bridge.link import LOOPBACK, LinkCounters, Tlog
+from bridge.link import LOOPBACK, LinkCounters, Tlog, bind_udp
 
 DEFAULT_ENDPOINT = (LOOPBACK, 14550)
 MAX_PEERS = 8  # learned peers (clients that wrote to us from elsewhere) kept
@@ -32,12 +31,7 @@ def parse_endpoint(text: str) -> tuple[str, int]:
 
 class GcsLink:
     def __init__(self, endpoints: list[tuple[str, int]], port: int = 0, tlog: Tlog | None = None):
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        try:
-            self.sock.bind((LOOPBACK, port))
-        except OSError as exc:
-            self.sock.close()
-            raise OSError(exc.errno, f"cannot bind UDP {LOOPBACK}:{port}: {exc.strerror} (port in use?)") from None
+        self.sock = bind_udp(port)
         self.sock.setblocking(False)
         self.port = self.sock.getsockname()[1]
         self.endpoints = list(endpoints)

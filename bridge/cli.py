@@ -29,7 +29,7 @@ TABLE_KEYS = ("rms_position_error_m", "max_position_error_m", "final_position_er
 
 
 def execute(sc, controller: str, transport: str, clock: str, out: Path | None = None,
-            vessels: int = 1, telemetry: bool = False, faults=None) -> RunResult:
+            vessels: int = 1, telemetry: bool = False, faults=None, gcs: tuple[str, ...] | None = None) -> RunResult:
     progress = Progress(f"{sc.name}/{controller} ({transport})")
     if transport == "inprocess":
         from bridge import inprocess
@@ -37,9 +37,19 @@ def execute(sc, controller: str, transport: str, clock: str, out: Path | None = 
     else:
         from bridge import launch
         result = launch.run(sc, controller, clock, out, progress, vessels=vessels, telemetry=telemetry,
-                            faults=faults)
+                            faults=faults, gcs=gcs)
     progress.done(f"in {result.wall_time_s:.2f} s")
     return result
+
+
+def ground_stations(args) -> tuple[str, ...] | None:
+    """The --gcs/--no-gcs choice for launch.run; refuses options the transport cannot honour."""
+    if args.transport == "inprocess" and (args.clock != "lockstep" or args.gcs or args.no_gcs):
+        raise ConfigError("command line", "--transport inprocess",
+                          "runs in lockstep with no ground-station link: drop --clock realtime, --gcs, --no-gcs")
+    if args.no_gcs and args.gcs:
+        raise ConfigError("command line", "--no-gcs", "not together with --gcs")
+    return () if args.no_gcs else (tuple(args.gcs) if args.gcs else None)
 
 
 def _save(result: RunResult, out: Path) -> dict:
@@ -57,12 +67,13 @@ def cmd_run(args) -> int:
                           "a fleet needs at least 1 vessel and --transport mavlink")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    gcs = ground_stations(args)
     main = execute(sc, args.controller, args.transport, args.clock, out, args.vessels, not args.no_telemetry,
-                   fault_options(args))
+                   fault_options(args), gcs)
     m = _save(main, out)
     runs = [main]
     if args.compare != "none" and args.compare != args.controller:
-        other = execute(sc, args.compare, args.transport, args.clock, out / "comparison" / args.compare)
+        other = execute(sc, args.compare, args.transport, args.clock, out / "comparison" / args.compare, gcs=gcs)
         _save(other, out / "comparison" / args.compare)
         runs.append(other)
     figs = draw(runs, out / "figures")
@@ -104,8 +115,9 @@ def cmd_compare(args) -> int:
         sc = sc.with_duration(args.duration)
     out = Path(args.out)
     results, rows = [], []
+    gcs = ground_stations(args)
     for variant in VARIANTS:
-        r = execute(sc, variant, args.transport, args.clock, out / variant)
+        r = execute(sc, variant, args.transport, args.clock, out / variant, gcs=gcs)
         rows.append(_save(r, out / variant))
         results.append(r)
     draw([r for r in results if r.controller in ("paper", COMPARISON)], out / "figures")  # overlaid as the paper does
@@ -157,7 +169,11 @@ def parser() -> argparse.ArgumentParser:
         sp.add_argument("--out", required=True, help="output directory")
         sp.add_argument("--duration", type=float, help="override the scenario's duration (s)")
         sp.add_argument("--transport", choices=("mavlink", "inprocess"), default="mavlink")
-        sp.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep")
+        sp.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep",
+                        help="mavlink transport only (the in-process loop is lockstep by nature)")
+        sp.add_argument("--gcs", action="append", metavar="HOST:PORT",
+                        help="ground-station endpoint each autopilot streams to (repeatable; default 127.0.0.1:14550)")
+        sp.add_argument("--no-gcs", action="store_true", help="no ground-station link")
 
     r = sub.add_parser("run", help="run one scenario end to end")
     common(r, "paper")

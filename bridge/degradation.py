@@ -58,7 +58,7 @@ def study(sc: Scenario, out: Path, losses=LOSSES, burst: float = 1.0, seed: int 
 
     def one(faults):
         name = "clean" if faults is None else f"loss-{faults.loss:g}"
-        return launch.run(sc, "paper", "realtime", runs / name, faults=faults)
+        return launch.run(sc, "paper", "realtime", runs / name, faults=faults, gcs=())
 
     with ThreadPoolExecutor(len(settings)) as pool:
         results = list(pool.map(one, settings))

@@ -32,7 +32,7 @@ from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
 
-from bridge.link import LOOPBACK
+from bridge.link import LOOPBACK, bind_udp
 from bridge.stopping import exit_on_signals
 
 
@@ -102,8 +102,8 @@ class Direction:
 class Proxy:
     def __init__(self, faults: Faults, plant_port: int, autopilot_port: int,
                  plant_side_port: int, autopilot_side_port: int):
-        self.plant_side = _bind(plant_side_port)  # the plant sends here; forwards to the plant go out of it
-        self.autopilot_side = _bind(autopilot_side_port)
+        self.plant_side = bind_udp(plant_side_port, rcvbuf=1 << 21)  # the plant sends here; forwards to the plant go out of it
+        self.autopilot_side = bind_udp(autopilot_side_port, rcvbuf=1 << 21)
         # socket a datagram arrives on -> (its direction, socket it leaves by, destination)
         self.routes = {
             self.plant_side: (Direction(faults, "plant->autopilot"), self.autopilot_side, (LOOPBACK, autopilot_port)),
@@ -139,17 +139,6 @@ class Proxy:
     def stats(self) -> dict:
         to_autopilot, to_plant = (route[0] for route in self.routes.values())
         return {"plant_to_autopilot": dict(to_autopilot.counts), "autopilot_to_plant": dict(to_plant.counts)}
-
-
-def _bind(port: int) -> socket.socket:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 21)
-    try:
-        s.bind((LOOPBACK, port))
-    except OSError as exc:
-        s.close()
-        raise OSError(exc.errno, f"cannot bind UDP {LOOPBACK}:{port}: {exc.strerror} (port in use?)") from None
-    return s
 
 
 def parser() -> argparse.ArgumentParser:

@@ -69,11 +69,16 @@ class Frames:
         """One frame of message `cls` with `fields` in declared order (as `<msg>_encode` takes them)."""
         mav = self.mav
         seq = mav.seq
-        mav.seq = (seq + 1) % 256
         kind = self.kinds.get(cls.id)
         if kind is None or mav.signing.sign_outgoing:
-            return cls(*fields).pack(mav)  # not ours, or signed: pymavlink packs (and signs)
-        body = kind.payload(fields)
+            frame = cls(*fields).pack(mav)  # not ours, or signed: pymavlink packs (and signs) with seq
+        else:
+            frame = self._frame(kind, seq, kind.payload(fields))
+        mav.seq = (seq + 1) % 256
+        return frame
+
+    def _frame(self, kind: _Kind, seq: int, body: bytes) -> bytes:
+        mav = self.mav
         head = _HEADER.pack(MAGIC_V2, len(body), 0, 0, seq, mav.srcSystem, mav.srcComponent,
                             kind.id & 0xFFFF, kind.id >> 16)
         frame = head + body

@@ -56,7 +56,9 @@ class Children:
         self.procs.append(p)
         return p
 
-    def stop(self, p: subprocess.Popen, timeout: float = 5.0) -> None:
+    @staticmethod
+    def stop(p: subprocess.Popen, timeout: float = 5.0) -> None:
+        """End `p` by its pid: TERM, then KILL if it has not ended after `timeout` s."""
         if p.poll() is None:
             os.kill(p.pid, signal.SIGTERM)
             try:
@@ -151,20 +153,24 @@ def vessel_dir(out: Path, system_id: int) -> Path:
 
 def run(sc: Scenario, controller: str, clock: str, out: Path,
         progress: Callable[[float], None] | None = None, cpus: tuple[int, int] | None = None,
-        vessels: int = 1, telemetry: bool = False, faults: Faults | None = None) -> RunResult:
+        vessels: int = 1, telemetry: bool = False, faults: Faults | None = None,
+        gcs: tuple[str, ...] | None = None) -> RunResult:
     """Run `sc` with plant and autopilot as processes; `cpus` pins (plant, autopilot) to CPUs.
     Returns vessel 1's result; with telemetry, `counts.telemetry` holds the logger's summary.
     With `faults`, a fault proxy (bridge.faultproxy) sits between each plant and its
-    autopilot; `counts.faults` holds what it did."""
+    autopilot; `counts.faults` holds what it did. `gcs`: the ground-station endpoints each
+    autopilot streams to ("HOST:PORT"); None: the default, UDP 127.0.0.1:14550; (): none."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     rec = out / "records"
     with Children() as kids:
-        tap, gcs = (), ()
+        endpoints = ["%s:%d" % DEFAULT_GCS_ENDPOINT] if gcs is None else list(gcs)
+        tap = ()
         if telemetry:  # the plant taps its link to the bridge; the autopilot's ground-station stream goes there too
             bridge, logger, tap_port = start_telemetry(kids, out)
             tap = ("--tap", str(tap_port))
-            gcs = ("--gcs", "%s:%d" % DEFAULT_GCS_ENDPOINT, "--gcs", f"{LOOPBACK}:{tap_port}")
+            endpoints.append(f"{LOOPBACK}:{tap_port}")
+        gcs_args = [a for e in endpoints for a in ("--gcs", e)] or ["--no-gcs"]
         pairs = []
         for system_id in range(1, vessels + 1):
             plant_port, autopilot_port = free_udp_ports(2)
@@ -176,7 +182,7 @@ def run(sc: Scenario, controller: str, clock: str, out: Path,
             ap = kids.start(["autopilot.process", *process_args(sc), "--controller", controller, "--clock", clock,
                              "--port", str(autopilot_port), "--plant-port", str(ap_peer),
                              "--out", str(where / "records"), "--system-id", str(system_id),
-                             "--gcs-tlog", str(where / "gcs.tlog"), *gcs,
+                             "--gcs-tlog", str(where / "gcs.tlog"), *gcs_args,
                              *(("--cpu", str(cpus[1])) if cpus else ())])
             wait_ready(ap, "msv-autopilot")
             pairs.append((ap, plant_port, plant_peer, where, system_id))

@@ -8,7 +8,6 @@ can copy every frame to a `.tlog`.
 """
 from __future__ import annotations
 
-import select
 import socket
 import struct
 import time
@@ -81,17 +80,25 @@ class Tlog:
         self._fh.close()
 
 
+def bind_udp(port: int, rcvbuf: int | None = None) -> socket.socket:
+    """A UDP socket bound to 127.0.0.1:port (0: a free port), with a receive buffer of
+    `rcvbuf` bytes if given; OSError naming the address if the port cannot be had."""
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    if rcvbuf is not None:
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf)
+    try:
+        sock.bind((LOOPBACK, port))
+    except OSError as exc:
+        sock.close()
+        raise OSError(exc.errno, f"cannot bind UDP {LOOPBACK}:{port}: {exc.strerror} (port in use?)") from None
+    return sock
+
+
 class UdpLink:
     """A UDP socket bound to 127.0.0.1:port that sends to one peer on loopback."""
 
     def __init__(self, port: int = 0, peer_port: int | None = None, tlog: Tlog | None = None):
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 21)
-        try:
-            self.sock.bind((LOOPBACK, port))
-        except OSError as exc:
-            self.sock.close()
-            raise OSError(exc.errno, f"cannot bind UDP {LOOPBACK}:{port}: {exc.strerror} (port in use?)") from None
+        self.sock = bind_udp(port, rcvbuf=1 << 21)
         self.sock.setblocking(False)
         self._timeout = 0.0
         self.port = self.sock.getsockname()[1]

@@ -10,6 +10,7 @@ from __future__ import annotations
 import csv
 import json
 import math
+import statistics
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -118,7 +119,13 @@ def metrics(result: RunResult) -> dict:
     }
 
 
+def spread(values, unit: str = "") -> dict:
+    """Median, min and max of `values`, each key ending in `unit` (e.g. "_us")."""
+    return {f"median{unit}": statistics.median(values), f"min{unit}": min(values), f"max{unit}": max(values)}
+
+
 def latency_summary(latency_us: np.ndarray | None) -> dict | None:
+    """Count, p50, p99 and max of latencies in µs; None if there are none."""
     if latency_us is None or len(latency_us) == 0:
         return None
     p50, p99 = np.percentile(latency_us, [50, 99])

@@ -36,6 +36,16 @@ LOGGER_TOKENS = "msv-log/**"  # each msv-log declares msv-log/<name> once it is 
 STATS_PERIOD_S = 1.0
 
 
+def concrete_key(key: str) -> bool:
+    """A valid zenoh key that names one key: a frame whose name is a wildcard (`*`, `**`)
+    must not be published to every key it matches."""
+    try:
+        zenoh.KeyExpr(key)
+    except zenoh.ZError:
+        return False
+    return "*" not in key
+
+
 class DropOldestQueue:
     """Bounded FIFO between a producer thread and a consumer thread: a full queue drops
     its oldest item (counted in `dropped`); `put` never waits."""
@@ -105,17 +115,16 @@ class TelemetryBridge:
             kind, fields = sample
             sysid = m.get_srcSystem()
             key = f"msv/{sysid}/{kind}"
+            if not concrete_key(key):
+                self.refused["name not usable in a key"] += 1
+                continue
             seq = self.seq[key]
             try:
-                zenoh.KeyExpr(key)
                 payload = json.dumps({"seq": seq, "sysid": sysid, "compid": m.get_srcComponent(),
                                       "msg": m.get_type(), "t_wall": t_wall, "t_sim": None, **fields},
                                      allow_nan=False).encode()
             except ValueError:
                 self.refused["non-finite value"] += 1
-                continue
-            except zenoh.ZError:
-                self.refused["name not usable in a key"] += 1
                 continue
             self.seq[key] = seq + 1
             self.latest[key] = payload

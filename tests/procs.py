@@ -9,6 +9,8 @@ import sys
 import threading
 import time
 
+from bridge.launch import Children
+
 
 class Proc:
     """A child process whose stdout and stderr lines are collected by threads, so a test
@@ -63,13 +65,7 @@ class Proc:
         self.p.wait()
 
     def stop(self, timeout: float = 10.0) -> int:
-        if self.p.poll() is None:
-            os.kill(self.pid, signal.SIGTERM)
-            try:
-                self.p.wait(timeout)
-            except subprocess.TimeoutExpired:
-                os.kill(self.pid, signal.SIGKILL)
-                self.p.wait()
+        Children.stop(self.p, timeout)
         return self.p.returncode
 
 

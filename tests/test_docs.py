@@ -47,6 +47,8 @@ def test_cheap_doc_commands_run(page, tmp_path):
             args[args.index("--out") + 1] = str(tmp_path / "out")
         if args[0] in ("run", "compare") and "--duration" not in args:
             args += ["--duration", "3"]
+        if args[0] in ("run", "compare") and "inprocess" not in args and "--gcs" not in args:
+            args += ["--no-gcs"]  # no test vessel in a ground station the developer has open
         r = subprocess.run([sys.executable, "-m", "bridge.cli", *args], capture_output=True, text=True, timeout=300)
         assert r.returncode == 0, f"{page.name}: {cmd}\n{r.stderr[-2000:]}"
 

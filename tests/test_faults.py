@@ -45,7 +45,7 @@ def test_lockstep_through_a_bad_link_equals_inprocess(tmp_path):
     the in-process one bit for bit."""
     sc = load("paper").with_duration(1.5)
     faults = Faults(loss=0.15, jitter_ms=2.0, duplicate=0.2, reorder=0.2, reorder_ms=5.0, seed=11)
-    r = launch.run(sc, "paper", "lockstep", tmp_path, faults=faults)
+    r = launch.run(sc, "paper", "lockstep", tmp_path, faults=faults, gcs=())
     ref = inprocess.run(sc, "paper")
     for key in ("t", "x", "y", "psi", "u", "v", "r", "tau_u", "tau_r"):
         np.testing.assert_array_equal(r.states[key], ref.states[key], err_msg=key)
@@ -61,7 +61,7 @@ def test_lockstep_through_a_bad_link_equals_inprocess(tmp_path):
 def test_realtime_duplicates_and_reordering_apply_each_setpoint_once_in_order(tmp_path):
     sc = load("paper").with_duration(4.0)
     faults = Faults(duplicate=0.3, reorder=0.3, reorder_ms=30.0, jitter_ms=5.0, seed=5)
-    r = launch.run(sc, "paper", "realtime", tmp_path, faults=faults)
+    r = launch.run(sc, "paper", "realtime", tmp_path, faults=faults, gcs=())
     c = r.counts
     assert _strictly_increasing(r)
     assert c["plant"]["refused"]["stale or duplicate set-point"] > 0  # copies arrived and were refused
@@ -105,7 +105,7 @@ def test_degradation_table_and_figure_are_written(degraded):
 
 def test_msv_hil_run_takes_fault_options_and_reports_them(tmp_path):
     out = tmp_path / "run"
-    r = subprocess.run([sys.executable, "-m", "bridge.cli", "run", "paper", "--clock", "realtime", "--duration", "2",
+    r = subprocess.run([sys.executable, "-m", "bridge.cli", "run", "paper", "--no-gcs", "--clock", "realtime", "--duration", "2",
                         "--loss", "0.2", "--burst", "2", "--duplicate", "0.1", "--reorder", "0.1",
                         "--delay-ms", "3", "--fault-seed", "7", "--compare", "none", "--out", str(out)],
                        capture_output=True, text=True, timeout=120)
@@ -117,7 +117,7 @@ def test_msv_hil_run_takes_fault_options_and_reports_them(tmp_path):
 
 @pytest.mark.parametrize("option", [["--loss", "1.5"], ["--burst", "0.5"], ["--delay-ms", "-1"]])
 def test_bad_fault_option_exits_2(tmp_path, option):
-    r = subprocess.run([sys.executable, "-m", "bridge.cli", "run", "paper", "--clock", "realtime", *option,
+    r = subprocess.run([sys.executable, "-m", "bridge.cli", "run", "paper", "--no-gcs", "--clock", "realtime", *option,
                         "--out", str(tmp_path)], capture_output=True, text=True, timeout=60)
     assert r.returncode == 2
     assert option[0].lstrip("-").replace("-", "_").split("_")[0] in r.stderr

@@ -88,3 +88,19 @@ def test_other_messages_and_signing_codecs_go_to_pymavlink():
     tel = Codec(1, 197).odometry(10, (1.0, 2.0, 0.5, 0.3, 0.0, 0.1))
     c.mav.signing.secret_key = bytes(32)  # a codec that checks signatures never takes the fast path
     assert c.frames.parse(tel) is None
+
+
+def test_sequence_numbers_advance_once_per_frame_on_every_path():
+    """Fast frames, pymavlink-packed messages, signed frames and the all-pymavlink codec
+    all number their frames 0, 1, 2, ... in the order sent."""
+    key = bytes(range(32))
+    signed = Codec(1, 197)
+    signed.sign(key)
+    for codec in (Codec(1, 197), Codec(1, 197, fast=False), signed):
+        sent = [codec.odometry(i, (1.0, 2.0, 0.5, 0.3, 0.0, 0.1)) if i % 2 == 0 else codec.component_heartbeat()
+                for i in range(6)]
+        rx = mavlink.MAVLink(None)
+        rx.signing.secret_key = key if codec is signed else None
+        got = rx.parse_buffer(b"".join(sent))
+        assert [m.get_type() for m in got] == ["ODOMETRY", "HEARTBEAT"] * 3
+        assert [m.get_seq() for m in got] == list(range(6))

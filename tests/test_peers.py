@@ -22,7 +22,7 @@ CHILDREN = ("autopilot.process", "plant_sim.process", "bridge.faultproxy")
 
 
 def _run_args(out, duration: str) -> tuple[str, ...]:
-    return ("bridge.cli", "run", "paper", "--clock", "realtime", "--duration", duration, "--loss", "0.1",
+    return ("bridge.cli", "run", "paper", "--no-gcs", "--clock", "realtime", "--duration", duration, "--loss", "0.1",
             "--compare", "none", "--no-telemetry", "--out", str(out))
 
 

@@ -52,7 +52,7 @@ def start_vessel(procs: Procs, out: Path, tap_port: int, clock: str, duration: f
     common = ["--scenario", "paper", "--duration", repr(duration), "--clock", clock, "--out", str(out),
               "--system-id", str(system_id)]
     ap = procs.start("autopilot.process", *common, "--port", str(ap_port), "--plant-port", str(plant_port),
-                     *(("--gcs", f"127.0.0.1:{tap_port}") if gcs else ()))
+                     *(("--gcs", f"127.0.0.1:{tap_port}") if gcs else ("--no-gcs",)))
     ap.wait_for("READY")
     plant = procs.start("plant_sim.process", *common, "--port", str(plant_port), "--autopilot-port", str(ap_port),
                         "--tap", str(tap_port))
@@ -230,7 +230,7 @@ def test_stalled_subscriber_does_not_slow_the_lockstep_loop():
 # -- three vessels ----------------------------------------------------------------------------
 def test_three_vessels_run_at_once_and_the_logger_separates_them_by_key(tmp_path):
     out = tmp_path / "fleet"
-    r = subprocess.run([sys.executable, "-m", "bridge.cli", "run", "paper", "--vessels", "3", "--duration", "5",
+    r = subprocess.run([sys.executable, "-m", "bridge.cli", "run", "paper", "--no-gcs", "--vessels", "3", "--duration", "5",
                         "--compare", "none", "--out", str(out)], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
     assert str(out / "telemetry") in r.stdout

@@ -1,12 +1,12 @@
 """Benchmark: one controller step (`Autopilot.step`) per variant, on states from a real run."""
 from __future__ import annotations
 
-import statistics
 import time
 
 from autopilot.node import build_autopilot
 from autopilot.variants import VARIANTS
 from bridge import inprocess
+from bridge.results import spread
 from bridge.scenario import load
 
 
@@ -24,7 +24,7 @@ def measure(repeats: int = 5, scenario: str = "paper", duration: float = 20.0) -
             for t, state in samples:
                 step(t, state)
             per_step.append((time.perf_counter() - t0) / len(samples) * 1e6)
-        out[variant] = {"median_us": statistics.median(per_step), "min_us": min(per_step), "max_us": max(per_step)}
+        out[variant] = spread(per_step, "_us")
     return out
 
 

@@ -15,6 +15,7 @@ import time
 
 import numpy as np
 
+from bridge.results import spread
 from plant_sim import Fossen3DOF, Plant, Sinusoids, coefficients, saturate
 
 DT = 0.01
@@ -101,10 +102,6 @@ def _time_per_step_us(make, steps):
     return elapsed / steps * 1e6, np.asarray(plant.state, dtype=float)
 
 
-def _summary(samples):
-    return {"median_us": statistics.median(samples), "min_us": min(samples), "max_us": max(samples)}
-
-
 def measure(repeats: int = 7, steps: int = 20000) -> dict:
     """Microseconds per step, median and spread over ``repeats`` runs of ``steps``."""
     built, naive = [], []
@@ -114,8 +111,8 @@ def measure(repeats: int = 7, steps: int = 20000) -> dict:
         us, state_naive = _time_per_step_us(_naive, steps)
         naive.append(us)
     return {
-        "plant_step": _summary(built),
-        "numpy_naive": _summary(naive),
+        "plant_step": spread(built, "_us"),
+        "numpy_naive": spread(naive, "_us"),
         "speedup_median": statistics.median(naive) / statistics.median(built),
         "max_abs_state_difference": float(np.abs(state_built - state_naive).max()),
         "repeats": repeats,

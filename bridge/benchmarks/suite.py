@@ -11,19 +11,17 @@ import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
-
 from autopilot.node import build_autopilot
 from bridge import inprocess, launch
 from bridge.benchmarks import controller_step, floors, gcs, plant_step, plots, zenoh
 from bridge.progress import Progress
-from bridge.results import latency_summary, metrics
+from bridge.results import latency_summary, metrics, spread
 from bridge.scenario import load
 from plant_sim.node import build_plant
 
 
 def _spread(values: list[float]) -> dict:
-    return {"median": statistics.median(values), "min": min(values), "max": max(values), "n": len(values)}
+    return {**spread(values), "n": len(values)}
 
 
 def machine() -> dict:

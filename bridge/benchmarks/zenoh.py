@@ -29,6 +29,7 @@ import zenoh
 
 from bridge.launch import Children, wait_line, wait_ready
 from bridge.link import Tap, free_tcp_ports, free_udp_ports
+from bridge.results import latency_summary
 from bridge.scenario import load
 from bridge.wire import PLANT_COMPONENT, Codec
 from bridge.zenoh_session import config, loopback
@@ -36,11 +37,6 @@ from bridge.zenoh_session import config, loopback
 _STAMP = struct.Struct("<q")
 _STATE = (1.0, 2.0, 0.3, 0.25, 0.01, 0.02)
 BENCH_SYSID = 9
-
-
-def _percentiles(us: np.ndarray) -> dict:
-    return {"n": int(us.size), "p50_us": float(np.percentile(us, 50)), "p99_us": float(np.percentile(us, 99)),
-            "max_us": float(us.max())}
 
 
 # -- helper processes ------------------------------------------------------------------
@@ -109,7 +105,7 @@ def zenoh_floor(n: int = 2000, warmup: int = 100, period: float = 0.0) -> dict:
                 rtt[i] = (time.perf_counter_ns() - start) / 1e3
             rate = n / (time.perf_counter() - t0)
             sub.undeclare()
-    out = _percentiles(rtt[warmup:])
+    out = latency_summary(rtt[warmup:])
     return {"rtt_p50_us": out["p50_us"], "rtt_p99_us": out["p99_us"], "n": n, "period_s": period, "rate_hz": rate}
 
 
@@ -161,7 +157,7 @@ def bridge_latency(n: int = 1000, rate_hz: float = 200.0) -> dict:
                 sub.undeclare()
         finally:
             tap.close()
-    return {"rate_hz": rate_hz, "bridge_one_way_us": _percentiles(np.asarray(latency)),
+    return {"rate_hz": rate_hz, "bridge_one_way_us": latency_summary(np.asarray(latency)),
             "lost": n - len(latency), "floor_zenoh": floor, "floor_zenoh_paced": floor_paced,
             "ratio_p50_to_paced_floor_one_way": float(np.percentile(latency, 50)) / (floor_paced["rtt_p50_us"] / 2)}
 
