@@ -168,7 +168,8 @@ def parser() -> argparse.ArgumentParser:
             sp.add_argument("scenario", nargs="?", default=scenario_default, help="packaged scenario name or TOML file")
         sp.add_argument("--out", required=True, help="output directory")
         sp.add_argument("--duration", type=float, help="override the scenario's duration (s)")
-        sp.add_argument("--transport", choices=("mavlink", "inprocess"), default="mavlink")
+        sp.add_argument("--transport", choices=("mavlink", "inprocess"), default="mavlink",
+                        help="mavlink: plant and autopilot as processes on UDP; inprocess: one process, same frames")
         sp.add_argument("--clock", choices=("lockstep", "realtime"), default="lockstep",
                         help="mavlink transport only (the in-process loop is lockstep by nature)")
         sp.add_argument("--gcs", action="append", metavar="HOST:PORT",
@@ -177,11 +178,9 @@ def parser() -> argparse.ArgumentParser:
 
     r = sub.add_parser("run", help="run one scenario end to end")
     common(r, "paper")
-    r.add_argument("--controller", choices=VARIANTS, default="paper")
-    from bridge.faultproxy import Faults
-    for f in dataclasses.fields(Faults):  # the fault proxy between plant and autopilot (bridge.faultproxy)
-        r.add_argument(f"--{f.name.replace('_', '-') if f.name != 'seed' else 'fault-seed'}", dest=f.name,
-                       type=type(f.default), help=f"fault proxy: {f.name} (default {f.default:g})")
+    r.add_argument("--controller", choices=VARIANTS, default="paper", help="controller variant (docs/paper-mapping.md)")
+    from bridge.faultproxy import add_fault_options
+    add_fault_options(r, defaults=False, prefix="link fault: ", seed_flag="fault-seed")
     r.add_argument("--vessels", type=int, default=1, help="run N plant/autopilot pairs, system ids 1..N (mavlink)")
     r.add_argument("--no-telemetry", action="store_true",
                    help="do not start msv-bridge and msv-log (zenoh telemetry into DIR/telemetry)")

@@ -40,14 +40,16 @@ from bridge.stopping import exit_on_signals
 class Faults:
     """What the proxy does to each direction of the link."""
 
-    loss: float = 0.0  # probability a datagram is dropped
-    burst: float = 1.0  # mean length of a run of losses (1: independent losses)
-    delay_ms: float = 0.0
-    jitter_ms: float = 0.0
-    duplicate: float = 0.0  # probability of a second copy
-    reorder: float = 0.0  # probability a datagram is held back reorder_ms
-    reorder_ms: float = 20.0
-    seed: int = 0
+    loss: float = dataclasses.field(default=0.0, metadata={"help": "probability a datagram is dropped"})
+    burst: float = dataclasses.field(default=1.0, metadata={
+        "help": "mean length of a run of losses (1: independent losses)"})
+    delay_ms: float = dataclasses.field(default=0.0, metadata={"help": "delay added to every datagram (ms)"})
+    jitter_ms: float = dataclasses.field(default=0.0, metadata={"help": "random extra delay, up to this (ms)"})
+    duplicate: float = dataclasses.field(default=0.0, metadata={"help": "probability of a second copy"})
+    reorder: float = dataclasses.field(default=0.0, metadata={
+        "help": "probability a datagram is held back reorder_ms"})
+    reorder_ms: float = dataclasses.field(default=20.0, metadata={"help": "hold-back of a reordered datagram (ms)"})
+    seed: int = dataclasses.field(default=0, metadata={"help": "seed of the fault generators"})
 
     def __post_init__(self):
         for name in ("loss", "duplicate", "reorder"):
@@ -148,9 +150,17 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--plant-side-port", type=int, required=True, help="port the plant sends to")
     p.add_argument("--autopilot-side-port", type=int, required=True, help="port the autopilot sends to")
     p.add_argument("--stats", help="write the counters here (JSON) on exit")
-    for f in dataclasses.fields(Faults):
-        p.add_argument(f"--{f.name.replace('_', '-')}", type=type(f.default), default=f.default)
+    add_fault_options(p, defaults=True)
     return p
+
+
+def add_fault_options(p: argparse.ArgumentParser, defaults: bool, prefix: str = "", seed_flag: str = "seed") -> None:
+    """One option per Faults field (each direction of the link). defaults=False leaves
+    unset options None, so that a caller can tell whether any fault was asked for."""
+    for f in dataclasses.fields(Faults):
+        flag = seed_flag if f.name == "seed" else f.name.replace("_", "-")
+        p.add_argument(f"--{flag}", dest=f.name, type=type(f.default), default=f.default if defaults else None,
+                       help=f"{prefix}{f.metadata['help']} (default {f.default:g})")
 
 
 def main(argv: list[str] | None = None) -> int:

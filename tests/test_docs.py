@@ -78,3 +78,8 @@ def test_benchmarks_page_is_the_bench_output():
     assert page == report(results)
     for fig in re.findall(r"\]\((figures/[^)]+\.png)\)", page):
         assert (ROOT / "docs" / fig).exists(), fig
+
+
+def test_cli_page_is_generated_from_the_parsers():
+    from bridge.cli_reference import markdown
+    assert (ROOT / "docs" / "cli.md").read_text() == markdown()
