@@ -77,7 +77,7 @@ from autopilot.command_filter import CommandFilter, wrap_angle
 from autopilot.params import BacksteppingGains, RbfParams
 from autopilot.rbf import RBFNetwork
 
-__all__ = ["BacksteppingController", "Signals", "check_bounds", "base_network", "command_network"]
+__all__ = ["BacksteppingController", "Signals", "check_bounds", "clamp_inputs", "base_network", "command_network"]
 
 _POS_LIM = 1e6   # m
 _VEL_LIM = 1e3   # m/s, rad/s
@@ -106,6 +106,15 @@ def check_bounds(bounds, name: str) -> tuple[float, float]:
     if not (math.isfinite(lo) and math.isfinite(hi) and lo < 0.0 < hi):
         raise ValueError(f"{name}: expected finite tau_minus < 0 < tau_plus, got {bounds!r}")
     return lo, hi
+
+
+def clamp_inputs(xe, ye, psi, u, v, r, xdr, ydr) -> tuple[float, ...]:
+    """The same finite inputs with position errors clipped to +-1e6 m, velocities and
+    reference velocities to +-1e3 (m/s, rad/s) and the heading wrapped: beyond these no
+    real boat goes, and the arithmetic stays finite."""
+    return (min(max(xe, -_POS_LIM), _POS_LIM), min(max(ye, -_POS_LIM), _POS_LIM), wrap_angle(psi),
+            min(max(u, -_VEL_LIM), _VEL_LIM), min(max(v, -_VEL_LIM), _VEL_LIM), min(max(r, -_VEL_LIM), _VEL_LIM),
+            min(max(xdr, -_VEL_LIM), _VEL_LIM), min(max(ydr, -_VEL_LIM), _VEL_LIM))
 
 
 def base_network(rbf: RbfParams | RBFNetwork | None) -> RBFNetwork:
@@ -225,14 +234,7 @@ class BacksteppingController:
             vals = (x, y, psi, u, v, r, xr, yr, xdr, ydr, t)
             if not all(map(math.isfinite, vals)):
                 return self._fault()
-            xe = min(max(xe, -_POS_LIM), _POS_LIM)
-            ye = min(max(ye, -_POS_LIM), _POS_LIM)
-            u = min(max(u, -_VEL_LIM), _VEL_LIM)
-            v = min(max(v, -_VEL_LIM), _VEL_LIM)
-            r = min(max(r, -_VEL_LIM), _VEL_LIM)
-            xdr = min(max(xdr, -_VEL_LIM), _VEL_LIM)
-            ydr = min(max(ydr, -_VEL_LIM), _VEL_LIM)
-            psi = wrap_angle(psi)
+            xe, ye, psi, u, v, r, xdr, ydr = clamp_inputs(xe, ye, psi, u, v, r, xdr, ydr)
         if not 0.0 < dt <= dt_max:
             dt = dt_max if dt > dt_max else 0.0
         self.samples += 1

@@ -8,6 +8,7 @@ the `.tlog` if one is given.
 """
 from __future__ import annotations
 
+import ipaddress
 from collections import Counter
 
 from bridge.link import LOOPBACK, LinkCounters, Tlog, bind_udp
@@ -18,7 +19,9 @@ MAX_BATCH = 64  # datagrams read per service, so a flood cannot hold up the cont
 
 
 def parse_endpoint(text: str) -> tuple[str, int]:
-    """'HOST:PORT' or 'PORT' (host 127.0.0.1) -> (host, port); ValueError with the reason."""
+    """'HOST:PORT' or 'PORT' (host 127.0.0.1) -> (host, port); ValueError with the reason.
+    HOST must be on loopback (127.x.x.x or localhost): the socket is bound to 127.0.0.1 and
+    could not send anywhere else."""
     host, _, port = text.rpartition(":")
     try:
         number = int(port)
@@ -26,7 +29,18 @@ def parse_endpoint(text: str) -> tuple[str, int]:
         raise ValueError(f"ground-station endpoint {text!r}: expected HOST:PORT or PORT") from None
     if not 0 < number < 65536:
         raise ValueError(f"ground-station endpoint {text!r}: port must be 1..65535")
-    return host or LOOPBACK, number
+    host = host or LOOPBACK
+    if not _on_loopback(host):
+        raise ValueError(f"ground-station endpoint {text!r}: host must be on loopback (127.0.0.1, localhost): "
+                         f"the ground-station socket is bound to {LOOPBACK}")
+    return host, number
+
+
+def _on_loopback(host: str) -> bool:
+    try:
+        return host == "localhost" or ipaddress.IPv4Address(host).is_loopback
+    except ValueError:  # a name other than localhost, or not IPv4
+        return False
 
 
 class GcsLink:

@@ -49,7 +49,8 @@ class GcsService:
         self.link.close()
 
 
-def add_arguments(p: argparse.ArgumentParser) -> None:
+def add_arguments(p: argparse.ArgumentParser) -> argparse._ArgumentGroup:
+    """The ground-station options, in a group of their own (returned: the process adds to it)."""
     g = p.add_argument_group("ground station (docs/ground-station.md)")
     g.add_argument("--gcs", action="append", metavar="HOST:PORT", type=_endpoint,
                    help="send the ground-station link here (repeatable; default 127.0.0.1:14550)")
@@ -64,8 +65,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--disarmed", action="store_true", help="start disarmed (default: armed)")
     g.add_argument("--mode", choices=list(_MODES), default=MODE_NAMES[AUTO],
                    help="mode at start (default AUTO: the scenario's reference)")
-    g.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key file (64 hex digits or a "
-                   "passphrase); the plant needs the same one")
+    return g
 
 
 def build(args, node, key: bytes | None) -> GcsService | None:

@@ -38,7 +38,7 @@ from __future__ import annotations
 import math
 from typing import Callable, Sequence
 
-from autopilot.backstepping import Signals, check_bounds
+from autopilot.backstepping import Signals, check_bounds, clamp_inputs
 from autopilot.command_filter import CommandFilter, wrap_angle
 from autopilot.params import LosPidParams
 
@@ -46,8 +46,6 @@ __all__ = ["LosPid"]
 
 _DT_MAX = 0.5
 _CLIP = 5.0
-_POS_LIM = 1e6
-_VEL_LIM = 1e3
 _COG_MIN_SPEED2 = 0.05 ** 2  # (m/s)^2: below 5 cm/s (or when backing) steer on heading
 
 LOS_SIGNAL_NAMES = ("x_r", "y_r", "x_e", "y_e", "psi_star", "psi_e", "u_star", "r_star", "u_e", "r_e",
@@ -108,13 +106,7 @@ class LosPid:
         if not all(map(math.isfinite, vals)):
             self.faults += 1
             return self.output
-        dx = min(max(x - xr, -_POS_LIM), _POS_LIM)
-        dy = min(max(y - yr, -_POS_LIM), _POS_LIM)
-        u = min(max(u, -_VEL_LIM), _VEL_LIM)
-        r = min(max(r, -_VEL_LIM), _VEL_LIM)
-        xdr = min(max(xdr, -_VEL_LIM), _VEL_LIM)
-        ydr = min(max(ydr, -_VEL_LIM), _VEL_LIM)
-        psi = wrap_angle(psi)
+        dx, dy, psi, u, v, r, xdr, ydr = clamp_inputs(x - xr, y - yr, psi, u, v, r, xdr, ydr)
         if not 0.0 < dt <= _DT_MAX:
             dt = _DT_MAX if dt > _DT_MAX else 0.0
         self.samples += 1
@@ -147,7 +139,6 @@ class LosPid:
         psi_d, psi_dd = self.filter_psi.update(psi_los, dt)
         # crab-angle compensation: steer the heading psi_d* - beta_f so that the course over
         # ground psi + beta follows psi_d*; beta = atan2(v, u) low-pass filtered (tf_beta)
-        v = min(max(v, -_VEL_LIM), _VEL_LIM)
         beta = math.atan2(v, u) if u * u + v * v > _COG_MIN_SPEED2 and u > 0.0 else 0.0
         beta_f, _ = self.filter_beta.update(beta, dt)
         e_psi = wrap_angle(psi_d - beta_f - psi)

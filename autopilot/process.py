@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import resource
 import sys
 import time
@@ -27,11 +26,9 @@ from autopilot.gcs_service import GcsService
 from autopilot.node import AutopilotNode
 from autopilot.telemetry import heartbeat_fields
 from autopilot.variants import VARIANTS
-from bridge.config import ConfigError
 from bridge.link import UdpLink
-from bridge.scenario import load
-from bridge.stopping import exit_on_signals
-from bridge.wire import VESSEL_SYSTEM_ID, load_signing_key, mavlink
+from bridge.process_common import add_signing_key, add_system_id, go_live, inputs, refuse, seconds
+from bridge.wire import mavlink
 
 
 class AutopilotProcess:
@@ -103,45 +100,30 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--plant-port", type=int, required=True, help="the plant's UDP port on 127.0.0.1")
     p.add_argument("--out", required=True, help="directory for the records")
     p.add_argument("--cpu", type=int, help="pin this process to one CPU (benchmarks say when they do)")
-    p.add_argument("--telemetry-timeout", type=float, help="override link.telemetry_timeout (s)")
-    p.add_argument("--system-id", type=int, default=VESSEL_SYSTEM_ID, help="MAVLink system id of the vessel (1..254)")
-    gcs_service.add_arguments(p)
+    p.add_argument("--telemetry-timeout", type=seconds, help="override link.telemetry_timeout (s)")
+    add_system_id(p)
+    add_signing_key(gcs_service.add_arguments(p), "(64 hex digits or a passphrase); the plant needs the same one")
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     try:
-        sc = load(args.scenario)
-        if args.duration is not None:
-            sc = sc.with_duration(args.duration)
-    except ConfigError as exc:
-        print(f"msv-autopilot: {exc}", file=sys.stderr)
-        return 2
-    try:
+        sc, key = inputs(args)
         link = UdpLink(args.port, args.plant_port)
-    except OSError as exc:
-        print(f"msv-autopilot: {exc}", file=sys.stderr)
-        return 2
-    if not 1 <= args.system_id <= 254:
-        print(f"msv-autopilot: --system-id {args.system_id}: must be 1..254", file=sys.stderr)
-        return 2
+    except (OSError, ValueError) as exc:
+        return refuse("msv-autopilot", exc)
     node = AutopilotNode(sc, args.controller, lockstep=args.clock == "lockstep", system_id=args.system_id)
     try:
-        key = load_signing_key(args.signing_key) if args.signing_key else None
         gcs = gcs_service.build(args, node, key)
     except (OSError, ValueError) as exc:
-        print(f"msv-autopilot: {exc}", file=sys.stderr)
         link.close()
-        return 2
+        return refuse("msv-autopilot", exc)
     if key is not None:
         node.codec.sign(key)
-    proc = AutopilotProcess(node, link, args.telemetry_timeout or sc.link.telemetry_timeout,
-                            1.0 / sc.link.heartbeat_rate, gcs)
-    if args.cpu is not None:
-        os.sched_setaffinity(0, {args.cpu})
-    exit_on_signals()  # the first SIGTERM or SIGINT (a terminal's Ctrl-C reaches the whole group)
-    print(f"READY {link.port}" + (f" GCS {gcs.link.port}" if gcs else ""), flush=True)
+    timeout = args.telemetry_timeout if args.telemetry_timeout is not None else sc.link.telemetry_timeout
+    proc = AutopilotProcess(node, link, timeout, 1.0 / sc.link.heartbeat_rate, gcs)
+    go_live(args.cpu, f"{link.port}" + (f" GCS {gcs.link.port}" if gcs else ""))
     try:
         proc.serve()
     finally:

@@ -87,10 +87,13 @@ def cmd_run(args) -> int:
     print(f"  figures:  {out / 'figures'} ({len(figs)} PNG)")
     for log in sorted(out.glob("*.tlog")):
         print(f"  log:      {log}")
-    if "telemetry" in main.counts:
-        t = main.counts["telemetry"]
+    t = main.counts.get("telemetry") or {}
+    if "samples" in t:
         print(f"  telemetry: {out / 'telemetry'} ({t['samples']} zenoh samples over {len(t['keys'])} keys, "
               f"{t['gaps']} missing; {args.vessels} vessel{'s' if args.vessels > 1 else ''})")
+    if "error" in t:
+        print(f"msv-hil: telemetry failed, the run did not: {t['error']}", file=sys.stderr)
+        return 1
     return 0
 
 

@@ -1,6 +1,7 @@
-"""Tracking under a lossy link: real-time runs through the fault proxy at several loss
-rates beside a clean run, as a table (`degradation.md`, `degradation.json`) and a figure
-(`loss_vs_error.png`).
+"""Tracking under a lossy link: real-time runs through the fault proxy at several loss rates.
+
+The runs at each loss rate and a clean run beside them give a table (`degradation.md`,
+`degradation.json`) and a figure (`loss_vs_error.png`).
 
     python -m bridge.degradation --out docs/figures/reliability --duration 120
 

@@ -121,12 +121,19 @@ def start_telemetry(kids: Children, out: Path) -> tuple[subprocess.Popen, subpro
 
 
 def stop_telemetry(kids: Children, bridge: subprocess.Popen, logger: subprocess.Popen, out: Path) -> dict:
-    """Stop the bridge, let the logger record its final counters, stop the logger; its summary."""
+    """Stop the bridge, let the logger record its final counters, stop the logger; its summary.
+    A bridge or logger that died costs the telemetry, not the run: the summary (if the logger
+    lived to write one) then says so under `error`."""
     kids.stop(bridge)
-    if bridge.returncode != 0 or wait_line(logger, "BRIDGE FINAL", 10.0) is None:
-        raise LaunchError(f"msv-bridge ended with status {bridge.returncode} before its final counters reached the logger")
+    final = bridge.returncode == 0 and wait_line(logger, "BRIDGE FINAL", 10.0) is not None
     kids.stop(logger)
-    return json.loads((out / "telemetry" / "telemetry-summary.json").read_text())
+    if logger.returncode != 0:
+        return {"error": f"msv-log ended with status {logger.returncode}"}
+    summary = json.loads((out / "telemetry" / "telemetry-summary.json").read_text())
+    if not final:
+        summary["error"] = (f"msv-bridge ended with status {bridge.returncode} "
+                            "before its final counters reached the logger")
+    return summary
 
 
 def start_faultproxy(kids: Children, faults: Faults, plant_port: int, autopilot_port: int,
@@ -156,7 +163,8 @@ def run(sc: Scenario, controller: str, clock: str, out: Path,
         vessels: int = 1, telemetry: bool = False, faults: Faults | None = None,
         gcs: tuple[str, ...] | None = None) -> RunResult:
     """Run `sc` with plant and autopilot as processes; `cpus` pins (plant, autopilot) to CPUs.
-    Returns vessel 1's result; with telemetry, `counts.telemetry` holds the logger's summary.
+    Returns vessel 1's result; with telemetry, `counts.telemetry` holds the logger's summary
+    (and `error` if the bridge or the logger died: the run itself goes on without them).
     With `faults`, a fault proxy (bridge.faultproxy) sits between each plant and its
     autopilot; `counts.faults` holds what it did. `gcs`: the ground-station endpoints each
     autopilot streams to ("HOST:PORT"); None: the default, UDP 127.0.0.1:14550; (): none."""

@@ -143,7 +143,7 @@ class _Model:
 
     def derivative(self, state, tau_u, tau_r, d_u, d_v, d_r):
         """Time derivative of ``state = (x, y, psi, u, v, r)``, a tuple of 6."""
-        x, y, psi, u, v, r = state
+        _, _, psi, u, v, r = state
         xd, yd, ud, vd, rd = self._rates(psi, u, v, r, tau_u + d_u, d_v, tau_r + d_r)
         return (xd, yd, r, ud, vd, rd)
 

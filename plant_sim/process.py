@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import resource
 import sys
 import time
@@ -29,11 +28,9 @@ from pathlib import Path
 
 import numpy as np
 
-from bridge.config import ConfigError
 from bridge.link import Tap, Tlog, UdpLink
-from bridge.scenario import load
-from bridge.stopping import exit_on_signals
-from bridge.wire import VESSEL_SYSTEM_ID, load_signing_key, mavlink, usec
+from bridge.process_common import add_signing_key, add_system_id, go_live, inputs, refuse, seconds
+from bridge.wire import mavlink, usec
 from plant_sim.node import PlantNode
 
 RESEND_S = 0.05  # lockstep: resend telemetry when no acknowledgement came for this long
@@ -178,46 +175,30 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--out", required=True, help="directory for the records")
     p.add_argument("--cpu", type=int, help="pin this process to one CPU (benchmarks say when they do)")
     p.add_argument("--tlog", help="write every datagram of the link to this .tlog")
-    p.add_argument("--watchdog-timeout", type=float, help="override link.watchdog_timeout (s)")
+    p.add_argument("--watchdog-timeout", type=seconds, help="override link.watchdog_timeout (s)")
     p.add_argument("--tap", type=int, metavar="PORT", help="copy telemetry, set-points and watchdog changes to "
                    "UDP 127.0.0.1:PORT (msv-bridge), never waiting")
-    p.add_argument("--system-id", type=int, default=VESSEL_SYSTEM_ID, help="MAVLink system id of the vessel (1..254)")
-    p.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key file (as msv-autopilot's): sign "
-                   "what is sent, refuse what is not signed with it")
+    add_system_id(p)
+    add_signing_key(p, "(as msv-autopilot's): sign what is sent, refuse what is not signed with it")
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     try:
-        sc = load(args.scenario)
-        if args.duration is not None:
-            sc = sc.with_duration(args.duration)
-    except ConfigError as exc:
-        print(f"msv-plant: {exc}", file=sys.stderr)
-        return 2
-    if not 1 <= args.system_id <= 254:
-        print(f"msv-plant: --system-id {args.system_id}: must be 1..254", file=sys.stderr)
-        return 2
-    if args.tap is not None and not 1 <= args.tap <= 65535:
-        print(f"msv-plant: --tap {args.tap}: must be a UDP port 1..65535", file=sys.stderr)
-        return 2
-    try:
-        key = load_signing_key(args.signing_key) if args.signing_key else None
+        sc, key = inputs(args)
+        if args.tap is not None and not 1 <= args.tap <= 65535:
+            raise ValueError(f"--tap {args.tap}: must be a UDP port 1..65535")
         link = UdpLink(args.port, args.autopilot_port, Tlog(args.tlog) if args.tlog else None)
     except (OSError, ValueError) as exc:
-        print(f"msv-plant: {exc}", file=sys.stderr)
-        return 2
+        return refuse("msv-plant", exc)
     tap = Tap(args.tap) if args.tap else None
-    if args.cpu is not None:
-        os.sched_setaffinity(0, {args.cpu})
-    exit_on_signals()  # the first SIGTERM or SIGINT (a terminal's Ctrl-C reaches the whole group)
     node = PlantNode(sc, args.system_id)
     if key is not None:
         node.codec.sign(key)
-    proc = PlantProcess(node, link, sc.samples, sc.sensor_period,
-                        args.watchdog_timeout or sc.link.watchdog_timeout, 1.0 / sc.link.heartbeat_rate, tap)
-    print(f"READY {link.port}", flush=True)
+    timeout = args.watchdog_timeout if args.watchdog_timeout is not None else sc.link.watchdog_timeout
+    proc = PlantProcess(node, link, sc.samples, sc.sensor_period, timeout, 1.0 / sc.link.heartbeat_rate, tap)
+    go_live(args.cpu, str(link.port))
     try:
         t0 = time.perf_counter()
         proc.lockstep() if args.clock == "lockstep" else proc.realtime()

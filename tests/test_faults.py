@@ -79,7 +79,7 @@ def degraded(tmp_path_factory):
 
 
 def test_realtime_run_stays_bounded_at_5_20_and_50_percent_loss(degraded):
-    out, rows = degraded
+    _, rows = degraded
     clean = rows[0]
     assert [r["loss"] for r in rows] == [0.0, *degradation.LOSSES]
     for r in rows:

@@ -70,7 +70,7 @@ def test_parsed_frames_equal_pymavlinks(kinds):
 @given(KINDS, st.data())
 def test_anything_but_whole_valid_frames_is_left_to_pymavlink(kind, data):
     cls, fields = kind
-    mav, frames = _ends()
+    _, frames = _ends()
     frame = bytearray(frames.pack(cls, *fields))
     cut = data.draw(st.integers(1, len(frame) - 1))
     assert frames.parse(bytes(frame[:cut])) is None  # truncated

@@ -32,7 +32,6 @@ FUZZERS = (("plant", "autopilot"), ("gcs",), ("bridge",))  # one process each, s
 # refusals the link's own traffic causes in lockstep (answers to resent telemetry)
 LEGIT_CAUSES = {"plant": {"stale or duplicate set-point"}, "autopilot": {"repeated telemetry"}, "gcs": set(),
                 "bridge": set()}
-TRACKING = {"TRK_ERR", "EVENTS_U", "EVENTS_R", "SETPOINTS"}  # the autopilot's named values
 
 
 @pytest.fixture(scope="module")
@@ -49,8 +48,10 @@ def fuzzed(tmp_path_factory):
                              "--queue", str(4 * PER_PORT), "--stats", str(tmp / "bridge.json"))
         tap_port = int(bridge.wait_for("READY").split()[1])
         # liveness timeouts well above any stall a shared CPU gives, so that only the fuzz could trip them
+        # named values off: their TRK_ERR is NaN until the first sample, which the bridge refuses as the fuzz's
         ap = procs.start("autopilot.process", *common, "--port", str(ap_port), "--plant-port", str(plant_port),
-                         "--telemetry-timeout", "5", "--gcs", f"127.0.0.1:{tap_port}")
+                         "--telemetry-timeout", "5", "--gcs", f"127.0.0.1:{tap_port}",
+                         "--gcs-rate", "NAMED_VALUE_FLOAT=0")
         gcs_port = int(ap.wait_for("READY").split()[3])
         plant = procs.start("plant_sim.process", *common, "--port", str(plant_port),
                             "--autopilot-port", str(ap_port), "--watchdog-timeout", "5", "--tap", str(tap_port))
@@ -107,8 +108,8 @@ def test_fuzz_into_the_bridge_publishes_nothing_but_the_run(fuzzed):
     assert n - 1 <= published["msv/1/state"] <= n  # (the plant's stop may fall between record and tap)
     applied = fuzzed["metrics"]["counts"]["plant"]["setpoints_applied"]
     assert applied - 1 <= published["msv/1/setpoint"] <= applied
-    assert all(key.startswith("msv/1/") for key in published), published
-    assert {key.split("/")[-1] for key in published if "/tracking/" in key} <= TRACKING, published
+    # (named values are off in this run: a tracking key could only be the fuzz's)
+    assert all(key.startswith("msv/1/") and "/tracking/" not in key for key in published), published
 
 
 @pytest.mark.parametrize("role", list(COUNTS))

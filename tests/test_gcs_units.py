@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 
+from autopilot.gcs_link import parse_endpoint
 from autopilot.geodesy import to_global
 from autopilot.ground_station import GroundStation
 from autopilot.mission import WaypointPath
@@ -224,8 +225,19 @@ def test_garbage_and_foreign_frames_are_counted_not_acted_on():
 @pytest.mark.parametrize("args, message", [
     (["--gcs", "localhost:99999"], "port must be 1..65535"), (["--gcs-rate", "ATTITUDE=fast"], "rate must be"),
     (["--gcs-rate", "GPS_RAW_INT=1"], "expected one of"), (["--origin", "95,10"], "latitude must be"),
-    (["--signing-key", "/nonexistent/key"], "No such file")])
+    (["--signing-key", "/nonexistent/key"], "No such file"),
+    (["--gcs", "10.0.0.5:14550"], "argument --gcs: ground-station endpoint '10.0.0.5:14550': host must be on loopback")])
 def test_bad_ground_station_options_exit_2_with_the_reason(args, message):
     r = subprocess.run([sys.executable, "-m", "autopilot.process", "--scenario", "paper", "--plant-port", "9",
                         "--out", "/tmp/unused", *args], capture_output=True, text=True, timeout=60, cwd=ROOT)
     assert r.returncode == 2 and message in r.stderr
+
+
+def test_ground_station_endpoints_are_on_loopback_only():
+    """The socket is bound to 127.0.0.1: any other host is refused when read, not at each send."""
+    assert parse_endpoint("14550") == ("127.0.0.1", 14550)
+    assert parse_endpoint("localhost:14551") == ("localhost", 14551)
+    assert parse_endpoint("127.0.0.2:14552") == ("127.0.0.2", 14552)
+    for text in ("10.0.0.5:14550", "0.0.0.0:14550", "gcs.example:14550", "[::1]:14550"):
+        with pytest.raises(ValueError, match="host must be on loopback"):
+            parse_endpoint(text)

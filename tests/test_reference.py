@@ -21,7 +21,7 @@ def _check_derivatives(ref, t: float, omega: float, d1max: float, d2max: float) 
     acceleration. Step h ~ 1e-3 / (1 + omega) keeps the O(h^2) truncation error below
     1e-6 of the derivative's scale; float rounding is ~1e-9 for |x| <= 1e4."""
     h = 1e-3 / (1.0 + omega)
-    x0, y0, xd, yd, xdd, ydd = ref(t)
+    _, _, xd, yd, xdd, ydd = ref(t)
     xp, yp, xdp, ydp, _, _ = ref(t + h)
     xm, ym, xdm, ydm, _, _ = ref(t - h)
     tol1 = 1e-6 * (1.0 + d1max)
@@ -66,7 +66,7 @@ def test_figure_eight_derivatives(t, size, period, center):
 def test_straight_line_derivatives(t, start, heading, speed):
     ref = StraightLine(start, heading, speed)
     _check_derivatives(ref, t, 0.0, speed, 0.0)
-    x, y, xd, yd, xdd, ydd = ref(t)
+    _, _, xd, yd, xdd, ydd = ref(t)
     assert (xdd, ydd) == (0.0, 0.0)
     if speed > 1e-6:
         assert math.isclose(path_heading(xd, yd), heading, abs_tol=1e-9)

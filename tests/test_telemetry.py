@@ -12,7 +12,6 @@ import threading
 import time
 from pathlib import Path
 
-import numpy as np
 import psutil
 import pytest
 import zenoh
@@ -386,7 +385,12 @@ def test_project_imports_have_no_cycles():
      "--system-id"),
     (["bridge.cli", "run", "paper", "--out", "o", "--vessels", "2", "--transport", "inprocess"], "--vessels"),
     (["bridge.telemetry_bridge", "--name", "a*b"], "--name"),
-], ids=["plant tap port", "plant system id", "autopilot system id", "fleet in process", "bridge name"])
-def test_bad_fleet_or_tap_option_is_reported(args, said, tmp_path):
+    (["plant_sim.process", "--scenario", "paper", "--autopilot-port", "9", "--out", "o", "--watchdog-timeout", "0"],
+     "--watchdog-timeout: 0: must be > 0"),
+    (["autopilot.process", "--scenario", "paper", "--plant-port", "9", "--out", "o", "--telemetry-timeout", "-1"],
+     "--telemetry-timeout: -1: must be > 0"),
+], ids=["plant tap port", "plant system id", "autopilot system id", "fleet in process", "bridge name",
+        "plant watchdog timeout", "autopilot telemetry timeout"])
+def test_bad_process_option_is_reported(args, said, tmp_path):
     r = subprocess.run([sys.executable, "-m", *args], capture_output=True, text=True, timeout=60, cwd=tmp_path)
     assert r.returncode == 2 and said in r.stderr

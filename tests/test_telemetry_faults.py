@@ -1,17 +1,21 @@
 """Zenoh peers dying mid-run: `kill -9` of msv-bridge or of an msv-log during a real-time
 run (bridge, loggers, plant tapping to the bridge, the autopilot's ground-station stream into
 it, as `msv-hil run` starts them). The control loop runs on; a restarted logger picks up; the
-logs that survive hold every sample the bridge published (by sequence number) up to the fault.
-Every wait is for a line a process prints, never a sleep."""
+logs that survive hold every sample the bridge published (by sequence number) up to the fault;
+the launcher saves the run. Every wait is for a line a process prints, never a sleep."""
 from __future__ import annotations
 
 import json
+import os
+import signal
 import time
 from pathlib import Path
 
 import numpy as np
+import psutil
 import pytest
 
+from bridge import launch
 from bridge.link import free_tcp_ports
 from bridge.scenario import load
 from bridge.telemetry_log import read_jsonl
@@ -149,3 +153,27 @@ def test_logger_killed_a_restarted_one_picks_up_and_a_kept_one_misses_nothing(tm
         for seq in missing:
             assert run["t_kill"] - FLUSH_LOSS_S < t_wall[key, seq] < run["t_ready"] + SUBSCRIBE_S, (key, seq)
     assert hole(run, "msv/1/state")  # there was a stretch with no logger (the check above did check something)
+
+
+# -- the launcher: a telemetry process dying costs the telemetry, not the run --------------------
+@pytest.mark.parametrize("module, said", [("bridge.telemetry_bridge", "msv-bridge ended with status -9"),
+                                          ("bridge.telemetry_log", "msv-log ended with status -9")],
+                         ids=["bridge", "logger"])
+def test_launcher_saves_the_run_when_its_telemetry_dies(tmp_path, module, said):
+    sc = load("paper").with_duration(4.0)
+    killed = []
+
+    def progress(fraction: float) -> None:  # at each PROGRESS line of the plant: kill -9 a third of the way
+        if fraction >= 1 / 3 and not killed:
+            for child in psutil.Process().children():
+                if module in child.cmdline() and any(str(tmp_path) in a for a in child.cmdline()):
+                    os.kill(child.pid, signal.SIGKILL)
+                    killed.append(child.pid)
+
+    result = launch.run(sc, "paper", "realtime", tmp_path, progress, telemetry=True, gcs=())
+    assert len(killed) == 1
+    assert len(result.states["t"]) == sc.samples and result.counts["watchdog_trips"] == 0
+    telemetry = result.counts["telemetry"]
+    assert said in telemetry["error"], telemetry
+    if module == "bridge.telemetry_bridge":  # the logger lived on: what it holds has no holes
+        assert telemetry["keys"]["msv/1/state"]["samples"] > 0 and telemetry["gaps"] == 0

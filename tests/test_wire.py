@@ -2,10 +2,9 @@
 from __future__ import annotations
 
 import math
-import struct
 
 import numpy as np
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, strategies as st
 
 from bridge.scenario import load
 from bridge.wire import (AUTOPILOT_COMPONENT, MAX_TIME_USEC, MSG_ODOMETRY, PLANT_COMPONENT, Codec, phi_scale,

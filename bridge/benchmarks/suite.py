@@ -228,7 +228,7 @@ def report(r: dict) -> str:
     lat, thr, st = z["latency"], z["throughput"], z["stalled_subscriber"]
     b, f0, fp = lat["bridge_one_way_us"], lat["floor_zenoh"], lat["floor_zenoh_paced"]
     lines += ["", "## Zenoh telemetry", "",
-              f"| what | figure | floor (same run) |", "|---|---|---|",
+              "| what | figure | floor (same run) |", "|---|---|---|",
               f"| bridge one-way, UDP in to subscriber, {lat['rate_hz']:g} Hz, p50 / p99 µs | "
               f"{b['p50_us']:.0f} / {b['p99_us']:.0f} (lost {lat['lost']}) | raw zenoh RTT back to back "
               f"{f0['rtt_p50_us']:.0f} / {f0['rtt_p99_us']:.0f}; paced at the same rate {fp['rtt_p50_us']:.0f} / "
