@@ -1,0 +1,64 @@
+"""docs/architecture.md's layers hold: each module imports from layers below or from its
+own layer in its own package, and the pure cores import nothing of the project outside
+their package."""
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+PACKAGES = ("plant_sim", "autopilot", "bridge")
+
+PURE = {  # layer 1
+    "plant_sim.saturation", "plant_sim.coefficients", "plant_sim.dynamics", "plant_sim.disturbance", "plant_sim.plant",
+    "autopilot.params", "autopilot.reference", "autopilot.command_filter", "autopilot.rbf", "autopilot.backstepping",
+    "autopilot.trigger", "autopilot.los_pid", "autopilot.variants", "autopilot.vehicle", "autopilot.mission",
+    "autopilot.geodesy", "autopilot.parameters",
+    "bridge.config", "bridge.frames", "bridge.record", "bridge.stopping", "bridge.progress",
+}
+FOUNDATION = {"bridge.wire", "bridge.link", "bridge.scenario", "bridge.process_common", "bridge.zenoh_session"}
+ON_THE_WIRE = {"plant_sim.node", "autopilot.node", "autopilot.telemetry", "autopilot.commands",
+               "autopilot.mission_protocol", "autopilot.ground_station", "autopilot.gcs_link", "autopilot.gcs_service"}
+PROCESSES = {"plant_sim.process", "autopilot.process", "bridge.telemetry_bridge", "bridge.telemetry_log",
+             "bridge.faultproxy", "bridge.fuzz"}
+LAYER = {**{m: 1 for m in PURE}, **{m: 2 for m in FOUNDATION}, **{m: 3 for m in ON_THE_WIRE},
+         **{m: 4 for m in PROCESSES}}
+PACKAGE_INITS = {"plant_sim", "autopilot", "bridge", "bridge.benchmarks"}
+
+
+def _modules() -> dict[str, set[str]]:
+    out = {}
+    for pkg in PACKAGES:
+        for path in (ROOT / pkg).rglob("*.py"):
+            name = ".".join(path.relative_to(ROOT).with_suffix("").parts).removesuffix(".__init__")
+            deps = set()
+            for node in ast.walk(ast.parse(path.read_text())):
+                names = [node.module] if isinstance(node, ast.ImportFrom) and node.module else \
+                    [a.name for a in node.names] if isinstance(node, ast.Import) else []
+                deps |= {n for n in names if n.split(".")[0] in PACKAGES}
+            out[name] = deps
+    return out
+
+
+def _layer(module: str) -> int:
+    return LAYER.get(module, 5)  # everything else is the top
+
+
+def test_every_module_has_a_documented_place():
+    modules = _modules()
+    top = {m for m in modules if m not in LAYER and m not in PACKAGE_INITS}
+    assert all(m.startswith("bridge.") for m in top), sorted(m for m in top if not m.startswith("bridge."))
+
+
+def test_imports_point_down_or_to_pure_modules():
+    for module, deps in _modules().items():
+        for dep in deps - PACKAGE_INITS:
+            same_layer_same_package = _layer(dep) == _layer(module) and dep.split(".")[0] == module.split(".")[0]
+            assert _layer(dep) < _layer(module) or same_layer_same_package, (module, dep)
+
+
+def test_pure_cores_stay_inside_their_package():
+    for module, deps in _modules().items():
+        if module in PURE:
+            outside = {d for d in deps if d.split(".")[0] != module.split(".")[0]}
+            assert not outside, (module, outside)
