@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import resource
 import sys
 import time
 from pathlib import Path
@@ -28,6 +27,7 @@ from autopilot.telemetry import heartbeat_fields
 from autopilot.variants import VARIANTS
 from bridge.link import UdpLink
 from bridge.process_common import add_signing_key, add_system_id, go_live, inputs, refuse, seconds
+from bridge.stopping import peak_rss_kib
 from bridge.wire import mavlink
 
 
@@ -84,7 +84,7 @@ class AutopilotProcess:
         out.mkdir(parents=True, exist_ok=True)
         self.node.log.save(out / "autopilot.npz")
         info = {"autopilot": self.node.counts(), "link": self.link.counters.as_dict(),
-                "peak_rss_kib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
+                "peak_rss_kib": peak_rss_kib(),
                 "failsafe_entries": self.failsafe_entries, "failsafe": self.failsafe,
                 "gcs": self.gcs.as_dict() if self.gcs else None}
         (out / "autopilot.json").write_text(json.dumps(info, indent=2))

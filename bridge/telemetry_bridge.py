@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import signal
 import socket
 import sys
 import threading
@@ -27,6 +26,7 @@ import zenoh
 
 from bridge.config import ConfigError
 from bridge.link import LOOPBACK
+from bridge.stopping import event_on_signals, peak_rss_kib
 from bridge.wire import Codec, telemetry_sample
 from bridge.zenoh_session import add_options, open_session
 
@@ -142,7 +142,7 @@ class TelemetryBridge:
         return {"seq": self.stats_seq, "t_wall": time.time(), "final": final, "datagrams": self.datagrams,
                 "dropped": queue.dropped, "queue_high_water": queue.high_water, "queue_capacity": queue.items.maxlen,
                 "published": dict(self.seq), "rejected": dict(self.codec.rejected), "refused": dict(self.refused),
-                "ignored": dict(self.ignored)}
+                "ignored": dict(self.ignored), "peak_rss_kib": peak_rss_kib()}
 
     def put_stats(self, queue: DropOldestQueue, final: bool = False) -> dict:
         s = self.stats(queue, final)
@@ -219,9 +219,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"msv-bridge: {exc}", file=sys.stderr)
         sock.close()
         return 2
-    stopping = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stopping.set())
-    signal.signal(signal.SIGINT, lambda *_: stopping.set())
+    stopping = event_on_signals()
     queue = DropOldestQueue(args.queue)
     receiver = threading.Thread(target=receive, args=(sock, queue, stopping), daemon=True)
     try:

@@ -15,7 +15,6 @@ import argparse
 import json
 import os
 import queue
-import signal
 import sys
 import threading
 import time
@@ -28,6 +27,7 @@ from mcap.reader import NonSeekingReader
 from mcap.writer import Writer
 
 from bridge.config import ConfigError
+from bridge.stopping import event_on_signals, peak_rss_kib
 from bridge.zenoh_session import add_options, open_session
 
 DEFAULT_KEYS = ("msv/**", "msv-bridge/**")
@@ -119,7 +119,9 @@ class TelemetryLog:
                 t["missing"] = published[k] - t["samples"]
         return {"keys": keys, "samples": sum(t.samples for t in self.keys.values()),
                 "gaps": sum(t.gaps for t in self.keys.values()),
-                "bridges": {k: {"final": s.get("final"), "dropped": s.get("dropped")} for k, s in self.bridges.items()},
+                "bridges": {k: {"final": s.get("final"), "dropped": s.get("dropped"),
+                                "peak_rss_kib": s.get("peak_rss_kib")} for k, s in self.bridges.items()},
+                "peak_rss_kib": peak_rss_kib(),
                 "undecodable": dict(self.undecodable),
                 "files": [str(self.out / "telemetry.jsonl"), str(self.out / "telemetry.mcap")]}
 
@@ -174,9 +176,7 @@ def main(argv: list[str] | None = None) -> int:
     except (zenoh.ZError, ConfigError) as exc:
         print(f"msv-log: {exc}", file=sys.stderr)
         return 2
-    stopping = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stopping.set())
-    signal.signal(signal.SIGINT, lambda *_: stopping.set())
+    stopping = event_on_signals()
     inbox: queue.SimpleQueue = queue.SimpleQueue()
 
     def arrived(s: zenoh.Sample) -> None:  # zenoh's thread: queue and return

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import resource
 import sys
 import time
 from pathlib import Path
@@ -30,6 +29,7 @@ import numpy as np
 
 from bridge.link import Tap, Tlog, UdpLink
 from bridge.process_common import add_signing_key, add_system_id, go_live, inputs, refuse, seconds
+from bridge.stopping import peak_rss_kib
 from bridge.wire import mavlink, usec
 from plant_sim.node import PlantNode
 
@@ -159,7 +159,7 @@ class PlantProcess:
         self.node.setpoints.save(out / "plant_setpoints.npz")
         np.save(out / "latency_ns.npy", np.asarray(self.latency_ns, dtype=np.int64))
         info = {"plant": self.node.counts(), "link": self.link.counters.as_dict(),
-                "peak_rss_kib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss,
+                "peak_rss_kib": peak_rss_kib(),
                 "watchdog_trips": self.watchdog_trips, "overruns": self.overruns, "resends": self.resends,
                 "loop_seconds": self.loop_seconds, "tap": self.tap.as_dict() if self.tap else None}
         (out / "plant.json").write_text(json.dumps(info, indent=2))

@@ -240,8 +240,11 @@ def report(r: dict) -> str:
               f"{st['steps_per_s']['without']:.0f} / {st['steps_per_s']['with_stalled']:.0f} "
               f"(ratio {st['ratio_stalled_to_without']:.2f}) | - |"]
     rss = loops["lockstep_unpinned"]["peak_rss_kib"]
-    lines += ["", "## Peak memory", "", "| process | peak RSS (MiB) |", "|---|---|",
-              f"| msv-plant | {rss['plant'] / 1024:.1f} |", f"| msv-autopilot | {rss['autopilot'] / 1024:.1f} |", "",
+    zrss = st["runs"]["without"][0]["peak_rss_kib"]
+    lines += ["", "## Peak memory", "", "Each process's own peak resident memory, read at its end (lockstep `paper`).", "",
+              "| process | peak RSS (MiB) |", "|---|---|",
+              f"| msv-plant | {rss['plant'] / 1024:.1f} |", f"| msv-autopilot | {rss['autopilot'] / 1024:.1f} |",
+              f"| msv-bridge | {zrss['bridge'] / 1024:.1f} |", f"| msv-log | {zrss['logger'] / 1024:.1f} |", "",
               "![lockstep steps/s beside its floors](figures/benchmarks/lockstep_vs_floor.png)", "",
               "![real-time latency beside its floors](figures/benchmarks/latency_vs_floor.png)", "",
               "Time spent per benchmark (s): " + ", ".join(f"{k} {v:.0f}" for k, v in r["bench_seconds"].items()), ""]

@@ -16,7 +16,6 @@ processes; `python -m bridge.benchmarks.zenoh` prints all four results.
 from __future__ import annotations
 
 import json
-import signal
 import struct
 import sys
 import tempfile
@@ -31,6 +30,7 @@ from bridge.launch import Children, wait_line, wait_ready
 from bridge.link import Tap, free_tcp_ports, free_udp_ports
 from bridge.results import latency_summary
 from bridge.scenario import load
+from bridge.stopping import event_on_signals
 from bridge.wire import PLANT_COMPONENT, Codec
 from bridge.zenoh_session import config, loopback
 
@@ -42,8 +42,7 @@ BENCH_SYSID = 9
 # -- helper processes ------------------------------------------------------------------
 def echo(endpoint: str) -> None:
     """Answer every bench/ping with the same bytes on bench/pong until SIGTERM."""
-    done = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: done.set())
+    done = event_on_signals()
     with zenoh.open(config(listen=[endpoint])) as s:
         pong = s.declare_publisher("bench/pong", congestion_control=zenoh.CongestionControl.BLOCK)
         sub = s.declare_subscriber("bench/ping", lambda sample: pong.put(sample.payload))
@@ -56,8 +55,7 @@ def stall(endpoint: str) -> None:
     """A subscriber to msv/** that never reads: its FIFO fills and blocks its zenoh thread.
     It declares a logger's liveliness token, so `msv-bridge --await-loggers` waits for it.
     On SIGTERM it prints `STALLED <samples it holds>`."""
-    done = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: done.set())
+    done = event_on_signals()
     with zenoh.open(config(connect=[endpoint])) as s:
         sub = s.declare_subscriber("msv/**", zenoh.handlers.FifoChannel(16))
         token = s.liveliness().declare_token("msv-log/stalled")
@@ -254,7 +252,9 @@ def _lockstep_run(scenario: str, duration: float, stalled: bool, tmp: Path) -> d
     return {"steps_per_s": steps / info["loop_seconds"], "loop_seconds": info["loop_seconds"],
             "tap": info["tap"], "logger_samples": log["samples"], "logger_gaps": log["gaps"],
             "logger_missing": sum(k.get("missing", 0) for k in log["keys"].values()),
-            "bridge_dropped": sum(b["dropped"] for b in log["bridges"].values()), "stalled_subscriber_got": held}
+            "bridge_dropped": sum(b["dropped"] for b in log["bridges"].values()), "stalled_subscriber_got": held,
+            "peak_rss_kib": {"bridge": max(b["peak_rss_kib"] for b in log["bridges"].values()),
+                             "logger": log["peak_rss_kib"]}}
 
 
 def lockstep_with_stalled_subscriber(duration: float = 40.0, repeats: int = 3, scenario: str = "paper") -> dict:
