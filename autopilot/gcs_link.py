@@ -8,7 +8,6 @@ the `.tlog` if one is given.
 """
 from __future__ import annotations
 
-import ipaddress
 from collections import Counter
 
 from bridge.link import LOOPBACK, LinkCounters, Tlog, bind_udp
@@ -19,9 +18,8 @@ MAX_BATCH = 64  # datagrams read per service, so a flood cannot hold up the cont
 
 
 def parse_endpoint(text: str) -> tuple[str, int]:
-    """'HOST:PORT' or 'PORT' (host 127.0.0.1) -> (host, port); ValueError with the reason.
-    HOST must be on loopback (127.x.x.x or localhost): the socket is bound to 127.0.0.1 and
-    could not send anywhere else."""
+    """'HOST:PORT' or 'PORT' -> (127.0.0.1, port); ValueError with the reason. HOST must be
+    127.0.0.1 or localhost (taken as 127.0.0.1): we bind and send on 127.0.0.1 only."""
     host, _, port = text.rpartition(":")
     try:
         number = int(port)
@@ -29,18 +27,10 @@ def parse_endpoint(text: str) -> tuple[str, int]:
         raise ValueError(f"ground-station endpoint {text!r}: expected HOST:PORT or PORT") from None
     if not 0 < number < 65536:
         raise ValueError(f"ground-station endpoint {text!r}: port must be 1..65535")
-    host = host or LOOPBACK
-    if not _on_loopback(host):
+    if host not in ("", LOOPBACK, "localhost"):
         raise ValueError(f"ground-station endpoint {text!r}: host must be on loopback (127.0.0.1, localhost): "
                          f"the ground-station socket is bound to {LOOPBACK}")
-    return host, number
-
-
-def _on_loopback(host: str) -> bool:
-    try:
-        return host == "localhost" or ipaddress.IPv4Address(host).is_loopback
-    except ValueError:  # a name other than localhost, or not IPv4
-        return False
+    return LOOPBACK, number
 
 
 class GcsLink:

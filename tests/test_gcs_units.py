@@ -234,10 +234,11 @@ def test_bad_ground_station_options_exit_2_with_the_reason(args, message):
 
 
 def test_ground_station_endpoints_are_on_loopback_only():
-    """The socket is bound to 127.0.0.1: any other host is refused when read, not at each send."""
+    """The socket is bound to 127.0.0.1: any other host is refused when the option is read
+    (these strings are only parsed; nothing is opened)."""
     assert parse_endpoint("14550") == ("127.0.0.1", 14550)
-    assert parse_endpoint("localhost:14551") == ("localhost", 14551)
-    assert parse_endpoint("127.0.0.2:14552") == ("127.0.0.2", 14552)
-    for text in ("10.0.0.5:14550", "0.0.0.0:14550", "gcs.example:14550", "[::1]:14550"):
+    assert parse_endpoint("localhost:14551") == ("127.0.0.1", 14551)
+    assert parse_endpoint("127.0.0.1:14552") == ("127.0.0.1", 14552)
+    for text in ("127.0.0.2:14550", "10.0.0.5:14550", "0.0.0.0:14550", "gcs.example:14550", "[::1]:14550"):
         with pytest.raises(ValueError, match="host must be on loopback"):
             parse_endpoint(text)

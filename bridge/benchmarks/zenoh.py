@@ -16,6 +16,7 @@ processes; `python -m bridge.benchmarks.zenoh` prints all four results.
 from __future__ import annotations
 
 import json
+import os
 import struct
 import sys
 import tempfile
@@ -32,7 +33,12 @@ from bridge.results import latency_summary
 from bridge.scenario import load
 from bridge.stopping import event_on_signals
 from bridge.wire import PLANT_COMPONENT, Codec
-from bridge.zenoh_session import config, loopback
+from bridge.zenoh_session import CONFIG_ENV, config, loopback
+
+# Benchmarks measure the embedded default, in this process and in the bridge and loggers
+# it starts: peer mode, multicast scouting off, tcp/127.0.0.1 endpoints only
+# (bridge.zenoh_session.config). A user's ZENOH_CONFIG would widen that: drop it.
+os.environ.pop(CONFIG_ENV, None)
 
 _STAMP = struct.Struct("<q")
 _STATE = (1.0, 2.0, 0.3, 0.25, 0.01, 0.02)
