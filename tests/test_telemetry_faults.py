@@ -9,7 +9,9 @@ import json
 import os
 import signal
 import time
+from contextlib import contextmanager
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import psutil
@@ -54,26 +56,41 @@ def check_loop_ran_on(plant, rec: Path, n: int, duration: float) -> dict:
             "gcs_send_errors": ap["gcs"]["link"]["send_errors"]}
 
 
+@contextmanager
+def vessel_logged_by(tmp: Path, duration: float, loggers: tuple[str, ...]):
+    """A bridge, the named loggers (in tmp/<name>, all subscribed before the vessel starts)
+    and a real-time vessel tapping to the bridge, as `msv-hil run` starts them."""
+    endpoint = loopback(free_tcp_ports(1)[0])
+    with Procs() as procs:
+        bridge, tap_port = start_bridge(procs, endpoint, len(loggers))
+        logs = {name: start_logger(procs, endpoint, tmp / name, name) for name in loggers}
+        bridge.wait_for(f"LOGGERS {len(loggers)}")
+        ap, plant = start_vessel(procs, tmp / "rec", tap_port, "realtime", duration, gcs=True)
+        yield SimpleNamespace(procs=procs, endpoint=endpoint, bridge=bridge, logs=logs, ap=ap, plant=plant)
+
+
+def run_to_the_end(v, duration: float) -> float:
+    """Wait for the plant's last sample and its clean exit, stop the autopilot; the time it ended."""
+    v.plant.wait_for("DONE", timeout=duration + 30)
+    done = time.time()
+    assert v.plant.p.wait(30) == 0
+    v.ap.stop()
+    return done
+
+
 # -- the bridge killed --------------------------------------------------------------------------
 def bridge_killed_run(tmp: Path, duration: float) -> dict:
-    endpoint = loopback(free_tcp_ports(1)[0])
     n = load("paper").with_duration(duration).samples
     k_kill = progress_at(1 / 3, n)
-    with Procs() as procs:
-        bridge, tap_port = start_bridge(procs, endpoint, 1)
-        log = start_logger(procs, endpoint, tmp / "log", "log")
-        bridge.wait_for("LOGGERS 1")
-        ap, plant = start_vessel(procs, tmp / "rec", tap_port, "realtime", duration, gcs=True)
-        plant.wait_for(f"PROGRESS {k_kill} ", timeout=duration + 30)
+    with vessel_logged_by(tmp, duration, ("log",)) as v:
+        v.plant.wait_for(f"PROGRESS {k_kill} ", timeout=duration + 30)
         t_kill = time.time()
-        bridge.kill9()
-        plant.wait_for("DONE", timeout=duration + 30)
-        ran_on_s = time.time() - t_kill
-        assert plant.p.wait(30) == 0
-        ap.stop()
+        v.bridge.kill9()
+        ran_on_s = run_to_the_end(v, duration) - t_kill
+        log = v.logs["log"]
         assert log.stop() == 0  # the logger outlives its bridge and still ends cleanly
         summary = summary_of(log)
-    loop = check_loop_ran_on(plant, tmp / "rec", n, duration)
+    loop = check_loop_ran_on(v.plant, tmp / "rec", n, duration)
     return {"tmp": tmp, "n": n, "k_kill": k_kill, "t_kill": t_kill, "ran_on_s": ran_on_s, "loop": loop,
             "summary": summary, "records": read_jsonl(tmp / "log" / "telemetry.jsonl")}
 
@@ -97,30 +114,22 @@ def test_bridge_killed_the_loop_runs_on_and_the_logger_holds_all_it_published(tm
 
 # -- a logger killed and restarted, another kept ---------------------------------------------------
 def logger_killed_run(tmp: Path, duration: float) -> dict:
-    endpoint = loopback(free_tcp_ports(1)[0])
     n = load("paper").with_duration(duration).samples
-    with Procs() as procs:
-        bridge, tap_port = start_bridge(procs, endpoint, 2)
-        kept = start_logger(procs, endpoint, tmp / "kept", "kept")
-        killed = start_logger(procs, endpoint, tmp / "killed", "killed")
-        bridge.wait_for("LOGGERS 2")
-        ap, plant = start_vessel(procs, tmp / "rec", tap_port, "realtime", duration, gcs=True)
-        plant.wait_for(f"PROGRESS {progress_at(1 / 4, n)} ", timeout=duration + 30)
+    with vessel_logged_by(tmp, duration, ("kept", "killed")) as v:
+        v.plant.wait_for(f"PROGRESS {progress_at(1 / 4, n)} ", timeout=duration + 30)
         t_kill = time.time()
-        killed.kill9()
-        restarted = start_logger(procs, endpoint, tmp / "restarted", "restarted")
+        v.logs["killed"].kill9()
+        restarted = start_logger(v.procs, v.endpoint, tmp / "restarted", "restarted")
         t_ready = time.time()
-        plant.wait_for("DONE", timeout=duration + 30)
-        assert plant.p.wait(30) == 0
-        ap.stop()
-        bridge.stop()
-        final = summary_of(bridge)
+        run_to_the_end(v, duration)
+        v.bridge.stop()
+        final = summary_of(v.bridge)
         summaries = {}
-        for name, log in (("kept", kept), ("restarted", restarted)):
+        for name, log in (("kept", v.logs["kept"]), ("restarted", restarted)):
             log.wait_for("BRIDGE FINAL")
             log.stop()
             summaries[name] = summary_of(log)
-    loop = check_loop_ran_on(plant, tmp / "rec", n, duration)
+    loop = check_loop_ran_on(v.plant, tmp / "rec", n, duration)
     records = {name: read_jsonl(tmp / name / "telemetry.jsonl") for name in ("kept", "killed", "restarted")}
     return {"n": n, "t_kill": t_kill, "t_ready": t_ready, "final": final, "summaries": summaries,
             "records": records, "loop": loop}
