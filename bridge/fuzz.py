@@ -31,7 +31,7 @@ import time
 
 from autopilot.parameters import PARAMS
 from bridge.link import LOOPBACK
-from bridge.wire import AUTOPILOT_COMPONENT, PLANT_COMPONENT, VESSEL_SYSTEM_ID, mavlink
+from bridge.wire import AUTOPILOT_COMPONENT, PLANT_COMPONENT, VESSEL_SYSTEM_ID, mavlink, odometry_fields, setpoint_fields
 
 # bytes of kernel memory queued at the receiver before the sender waits: under a third of a
 # socket's default receive buffer (net.core.rmem_default, 208 KiB; the ground-station socket has it)
@@ -40,8 +40,6 @@ DRAIN_TIMEOUT_S = 10.0  # at the end, wait this long at most for the receivers t
 _MARKERS = (mavlink.PROTOCOL_MARKER_V1, mavlink.PROTOCOL_MARKER_V2)
 _HEADER = struct.Struct("<BBBBBBBHB")
 _ABSURD = (math.nan, math.inf, -math.inf, 1e30, -1e30, 3.4e38)
-_COV = [0.0] * 21
-_MODE = mavlink.MAV_MODE_FLAG_SAFETY_ARMED | mavlink.MAV_MODE_FLAG_HIL_ENABLED | mavlink.MAV_MODE_FLAG_AUTO_ENABLED
 # who the frames pretend to come from: the receiver's peer (a ground station is system 255)
 SENDERS = {"plant": (VESSEL_SYSTEM_ID, AUTOPILOT_COMPONENT), "autopilot": (VESSEL_SYSTEM_ID, PLANT_COMPONENT),
            "gcs": (255, mavlink.MAV_COMP_ID_MISSIONPLANNER), "bridge": (VESSEL_SYSTEM_ID, PLANT_COMPONENT)}
@@ -64,12 +62,10 @@ class Forger:
         return msg.pack(self.mav)
 
     def _odometry(self, t_us: int, x=1.0, y=2.0, q=(1.0, 0.0, 0.0, 0.0), u=0.1, v=0.0, r=0.0):
-        return self.mav.odometry_encode(t_us, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,
-                                        x, y, 0.0, list(q), u, v, 0.0, 0.0, 0.0, r, _COV, _COV, 0,
-                                        mavlink.MAV_ESTIMATOR_TYPE_NAIVE, 100)
+        return mavlink.MAVLink_odometry_message(*odometry_fields(t_us, x, y, q, u, v, r))
 
     def _setpoint(self, t_us: int, c_u: float, c_r: float):
-        return self.mav.hil_actuator_controls_encode(t_us, [c_u, c_r] + [0.0] * 14, _MODE, 0)
+        return mavlink.MAVLink_hil_actuator_controls_message(*setpoint_fields(t_us, c_u, c_r, lockstep=False))
 
     def _link_message(self):
         """Any of the link's own messages, with plausible values."""

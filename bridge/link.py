@@ -142,9 +142,8 @@ class Tap:
     telemetry bridge); a copy that cannot be sent is counted in `errors`, never raised."""
 
     def __init__(self, port: int):
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock = bind_udp(0)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 1 << 21)  # bursts wait here, not in the loop
-        self.sock.bind((LOOPBACK, 0))
         self.sock.setblocking(False)
         self.dest = (LOOPBACK, port)
         self.sent = 0

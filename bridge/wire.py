@@ -36,6 +36,7 @@ PHI_SCALE_FACTOR = 5.0  # controls[i] = phi_i / (5 max(|tau_minus|, tau_plus)); 
 LOCKSTEP_FLAG = mavlink.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP
 _ZERO_COV = [0.0] * 21  # simulated ground truth: zero covariance
 _ZERO_CONTROLS = [0.0] * 14
+_SETPOINT_MODE = mavlink.MAV_MODE_FLAG_SAFETY_ARMED | mavlink.MAV_MODE_FLAG_HIL_ENABLED | mavlink.MAV_MODE_FLAG_AUTO_ENABLED
 # telemetry beyond these is refused as absurd: |x|, |y| m; |psi| rad; |u|, |v| m/s; |r| rad/s
 TELEMETRY_LIMITS = (1e5, 1e5, 2 * math.pi, 50.0, 50.0, 50.0)
 MAX_TIME_USEC = 10**12  # 1e6 s, the longest scenario
@@ -48,6 +49,18 @@ MSG_STEP_ACK = mavlink.MAVLINK_MSG_ID_TIMESYNC
 MSG_HEARTBEAT = mavlink.MAVLINK_MSG_ID_HEARTBEAT
 MSG_STATUSTEXT = mavlink.MAVLINK_MSG_ID_STATUSTEXT
 STATUSTEXT_LEN = 50  # characters in one STATUSTEXT frame
+
+
+def odometry_fields(time_usec: int, x: float, y: float, q, u: float, v: float, r: float) -> tuple:
+    """ODOMETRY's fields in declared order for a pose, heading quaternion `q` and body rates
+    (`bridge.fuzz` builds out-of-contract frames from it too)."""
+    return (time_usec, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD, x, y, 0.0, list(q), u, v, 0.0,
+            0.0, 0.0, r, _ZERO_COV, _ZERO_COV, 0, mavlink.MAV_ESTIMATOR_TYPE_NAIVE, 100)
+
+
+def setpoint_fields(time_usec: int, c_u: float, c_r: float, lockstep: bool) -> tuple:
+    """HIL_ACTUATOR_CONTROLS's fields in declared order for channel values c_u, c_r (-1..1)."""
+    return (time_usec, [c_u, c_r] + _ZERO_CONTROLS, _SETPOINT_MODE, LOCKSTEP_FLAG if lockstep else 0)
 
 
 def phi_scale(bounds: tuple[float, float]) -> float:
@@ -101,18 +114,14 @@ class Codec:
         x, y, psi, u, v, r = state
         half = 0.5 * psi
         q = [math.cos(half), 0.0, 0.0, math.sin(half)]  # yaw-only attitude, NED
-        return self.frames.pack(
-            mavlink.MAVLink_odometry_message, time_usec, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD,
-            x, y, 0.0, q, u, v, 0.0, 0.0, 0.0, r, _ZERO_COV, _ZERO_COV,
-            0, mavlink.MAV_ESTIMATOR_TYPE_NAIVE, 100)
+        return self.frames.pack(mavlink.MAVLink_odometry_message, *odometry_fields(time_usec, x, y, q, u, v, r))
 
     def setpoint(self, time_usec: int, phi_u: float, phi_r: float,
                  scale_u: float, scale_r: float, lockstep: bool) -> bytes:
         c_u = min(1.0, max(-1.0, phi_u / scale_u))
         c_r = min(1.0, max(-1.0, phi_r / scale_r))
-        mode = mavlink.MAV_MODE_FLAG_SAFETY_ARMED | mavlink.MAV_MODE_FLAG_HIL_ENABLED | mavlink.MAV_MODE_FLAG_AUTO_ENABLED
         return self.frames.pack(mavlink.MAVLink_hil_actuator_controls_message,
-                                time_usec, [c_u, c_r] + _ZERO_CONTROLS, mode, LOCKSTEP_FLAG if lockstep else 0)
+                                *setpoint_fields(time_usec, c_u, c_r, lockstep))
 
     def step_ack(self, time_usec: int, last_setpoint_usec: int) -> bytes:
         return self.frames.pack(mavlink.MAVLink_timesync_message, time_usec, last_setpoint_usec)
