@@ -108,6 +108,14 @@ def check_bounds(bounds, name: str) -> tuple[float, float]:
     return lo, hi
 
 
+def inputs_in_limits(xe, ye, psi, u, v, r, xdr, ydr) -> bool:
+    """All inputs inside the limits `clamp_inputs` clips to (NaN and inf are not): the
+    common case, in which the inputs are used as they are."""
+    return (-_POS_LIM < xe < _POS_LIM and -_POS_LIM < ye < _POS_LIM and -_VEL_LIM < u < _VEL_LIM
+            and -_VEL_LIM < v < _VEL_LIM and -_VEL_LIM < r < _VEL_LIM and -_PSI_LIM < psi < _PSI_LIM
+            and -_VEL_LIM < xdr < _VEL_LIM and -_VEL_LIM < ydr < _VEL_LIM)
+
+
 def clamp_inputs(xe, ye, psi, u, v, r, xdr, ydr) -> tuple[float, ...]:
     """The same finite inputs with position errors clipped to +-1e6 m, velocities and
     reference velocities to +-1e3 (m/s, rad/s) and the heading wrapped: beyond these no
@@ -228,9 +236,7 @@ class BacksteppingController:
             return self._fault()
         xe = x - xr
         ye = y - yr
-        if not (-_POS_LIM < xe < _POS_LIM and -_POS_LIM < ye < _POS_LIM and -_VEL_LIM < u < _VEL_LIM
-                and -_VEL_LIM < v < _VEL_LIM and -_VEL_LIM < r < _VEL_LIM and -_PSI_LIM < psi < _PSI_LIM
-                and -_VEL_LIM < xdr < _VEL_LIM and -_VEL_LIM < ydr < _VEL_LIM):
+        if not inputs_in_limits(xe, ye, psi, u, v, r, xdr, ydr):
             vals = (x, y, psi, u, v, r, xr, yr, xdr, ydr, t)
             if not all(map(math.isfinite, vals)):
                 return self._fault()

@@ -38,7 +38,7 @@ from __future__ import annotations
 import math
 from typing import Callable, Sequence
 
-from autopilot.backstepping import Signals, check_bounds, clamp_inputs
+from autopilot.backstepping import Signals, check_bounds, clamp_inputs, inputs_in_limits
 from autopilot.command_filter import CommandFilter, wrap_angle
 from autopilot.params import LosPidParams
 
@@ -102,11 +102,12 @@ class LosPid:
         except (ValueError, OverflowError, ArithmeticError):
             self.faults += 1
             return self.output
-        vals = (x, y, psi, u, v, r, xr, yr, xdr, ydr)
-        if not all(map(math.isfinite, vals)):
-            self.faults += 1
-            return self.output
-        dx, dy, psi, u, v, r, xdr, ydr = clamp_inputs(x - xr, y - yr, psi, u, v, r, xdr, ydr)
+        dx, dy = x - xr, y - yr
+        if not inputs_in_limits(dx, dy, psi, u, v, r, xdr, ydr):
+            if not all(map(math.isfinite, (x, y, psi, u, v, r, xr, yr, xdr, ydr))):
+                self.faults += 1
+                return self.output
+            dx, dy, psi, u, v, r, xdr, ydr = clamp_inputs(dx, dy, psi, u, v, r, xdr, ydr)
         if not 0.0 < dt <= _DT_MAX:
             dt = _DT_MAX if dt > _DT_MAX else 0.0
         self.samples += 1

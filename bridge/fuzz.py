@@ -62,7 +62,7 @@ class Forger:
         return msg.pack(self.mav)
 
     def _odometry(self, t_us: int, x=1.0, y=2.0, q=(1.0, 0.0, 0.0, 0.0), u=0.1, v=0.0, r=0.0):
-        return mavlink.MAVLink_odometry_message(*odometry_fields(t_us, x, y, q, u, v, r))
+        return mavlink.MAVLink_odometry_message(*odometry_fields(t_us, x, y, list(q), u, v, r))
 
     def _setpoint(self, t_us: int, c_u: float, c_r: float):
         return mavlink.MAVLink_hil_actuator_controls_message(*setpoint_fields(t_us, c_u, c_r, lockstep=False))

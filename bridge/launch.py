@@ -32,6 +32,7 @@ from bridge.link import LOOPBACK, free_tcp_ports, free_udp_ports
 from bridge.record import load
 from bridge.results import RunResult
 from bridge.scenario import Scenario
+from bridge.zenoh_session import loopback
 
 START_TIMEOUT_S = 20.0
 
@@ -79,16 +80,15 @@ class Children:
 
 
 def wait_ready(p: subprocess.Popen, name: str) -> int:
-    """Read the child's stdout up to its `READY <port>` line."""
-    deadline = time.monotonic() + START_TIMEOUT_S
-    while time.monotonic() < deadline:
-        line = p.stdout.readline()
-        if not line:
-            status = p.wait()
-            raise LaunchError(f"{name} exited before it was ready (status {status})", 2 if status == 2 else 1)
-        if line.startswith("READY"):
-            return int(line.split()[1])
-    raise LaunchError(f"{name} not ready after {START_TIMEOUT_S:g} s")
+    """The port of the child's `READY <port>` line; LaunchError if it exits first or hangs."""
+    line = wait_line(p, "READY")
+    if line is not None:
+        return int(line.split()[1])
+    try:
+        status = p.wait(timeout=1.0)  # its stdout ended: it is exiting
+    except subprocess.TimeoutExpired:
+        raise LaunchError(f"{name} not ready after {START_TIMEOUT_S:g} s") from None
+    raise LaunchError(f"{name} exited before it was ready (status {status})", 2 if status == 2 else 1)
 
 
 def wait_line(p: subprocess.Popen, prefix: str, timeout: float = START_TIMEOUT_S) -> str | None:
@@ -109,7 +109,7 @@ def wait_line(p: subprocess.Popen, prefix: str, timeout: float = START_TIMEOUT_S
 
 def start_telemetry(kids: Children, out: Path) -> tuple[subprocess.Popen, subprocess.Popen, int]:
     """msv-bridge and one msv-log on a free loopback endpoint; returns them and the bridge's UDP port."""
-    endpoint = f"tcp/127.0.0.1:{free_tcp_ports(1)[0]}"
+    endpoint = loopback(free_tcp_ports(1)[0])
     (out / "telemetry").mkdir(parents=True, exist_ok=True)
     bridge = kids.start(["bridge.telemetry_bridge", "--listen", endpoint, "--await-loggers", "1",
                          "--stats", str(out / "telemetry" / "bridge.json")])

@@ -40,7 +40,11 @@ def peak_rss_kib() -> int:
     """This program's peak resident memory so far (KiB): VmHWM of its own address space.
     (getrusage's ru_maxrss survives exec, so a child started by a bigger launcher would
     report the launcher's peak.)"""
-    for line in open("/proc/self/status"):
-        if line.startswith("VmHWM:"):
-            return int(line.split()[1])
+    try:
+        with open("/proc/self/status") as status:
+            for line in status:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1])
+    except OSError:
+        pass
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # no procfs: the best there is

@@ -23,6 +23,7 @@ import os
 import time
 from collections import Counter
 from dataclasses import dataclass
+from pathlib import Path
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402  (dialect after MAVLINK20)
@@ -38,7 +39,7 @@ _ZERO_COV = [0.0] * 21  # simulated ground truth: zero covariance
 _ZERO_CONTROLS = [0.0] * 14
 _SETPOINT_MODE = mavlink.MAV_MODE_FLAG_SAFETY_ARMED | mavlink.MAV_MODE_FLAG_HIL_ENABLED | mavlink.MAV_MODE_FLAG_AUTO_ENABLED
 # telemetry beyond these is refused as absurd: |x|, |y| m; |psi| rad; |u|, |v| m/s; |r| rad/s
-TELEMETRY_LIMITS = (1e5, 1e5, 2 * math.pi, 50.0, 50.0, 50.0)
+TELEMETRY_LIMITS = (1e5, 1e5, 2 * math.pi, 50.0, 50.0, 50.0)  # x, y, psi, u, v, r
 MAX_TIME_USEC = 10**12  # 1e6 s, the longest scenario
 _HOT = (mavlink.MAVLink_odometry_message, mavlink.MAVLink_hil_actuator_controls_message,
         mavlink.MAVLink_timesync_message)
@@ -54,7 +55,7 @@ STATUSTEXT_LEN = 50  # characters in one STATUSTEXT frame
 def odometry_fields(time_usec: int, x: float, y: float, q, u: float, v: float, r: float) -> tuple:
     """ODOMETRY's fields in declared order for a pose, heading quaternion `q` and body rates
     (`bridge.fuzz` builds out-of-contract frames from it too)."""
-    return (time_usec, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD, x, y, 0.0, list(q), u, v, 0.0,
+    return (time_usec, mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_FRAME_BODY_FRD, x, y, 0.0, q, u, v, 0.0,
             0.0, 0.0, r, _ZERO_COV, _ZERO_COV, 0, mavlink.MAV_ESTIMATOR_TYPE_NAIVE, 100)
 
 
@@ -197,7 +198,7 @@ SIGNING_EPOCH_S = 1420070400  # 2015-01-01 UTC, the origin of MAVLink 2 signing 
 def load_signing_key(path: str | os.PathLike) -> bytes:
     """The 32-byte signing key of a key file: 64 hex digits, or else a passphrase whose
     SHA-256 is the key (MAVProxy's `signing key PASSPHRASE` convention)."""
-    text = open(path, encoding="utf-8").read().strip()
+    text = Path(path).read_text(encoding="utf-8").strip()
     if not text:
         raise ValueError(f"signing key file {path} is empty")
     try:
@@ -223,12 +224,14 @@ def read_telemetry(m) -> Telemetry | None:
     heading quaternion is not a unit one, or `time_usec` is beyond MAX_TIME_USEC (refused)."""
     q0, q3 = m.q[0], m.q[3]
     psi = 2.0 * math.atan2(q3, q0)
-    state = (m.x, m.y, psi, m.vx, m.vy, m.yawspeed)
-    if not all(math.isfinite(s) and abs(s) <= limit for s, limit in zip(state, TELEMETRY_LIMITS)):
+    x, y, u, v, r = m.x, m.y, m.vx, m.vy, m.yawspeed
+    l_pos, _, l_psi, l_vel, _, l_rate = TELEMETRY_LIMITS
+    if not (-l_pos <= x <= l_pos and -l_pos <= y <= l_pos and -l_psi <= psi <= l_psi and -l_vel <= u <= l_vel
+            and -l_vel <= v <= l_vel and -l_rate <= r <= l_rate):  # NaN fails every comparison
         return None
     if abs(q0 * q0 + q3 * q3 - 1.0) > 1e-3 or m.time_usec > MAX_TIME_USEC:
         return None
-    return Telemetry(m.time_usec, state)
+    return Telemetry(m.time_usec, (x, y, psi, u, v, r))
 
 
 def read_setpoint(m, scale_u: float, scale_r: float) -> Setpoint | None:

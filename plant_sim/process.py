@@ -34,7 +34,7 @@ from bridge.wire import mavlink, usec
 from plant_sim.node import PlantNode
 
 RESEND_S = 0.05  # lockstep: resend telemetry when no acknowledgement came for this long
-
+SENT_AT_KEPT = 1000  # send times kept for the latency of set-points still to come (10 s at 100 Hz)
 
 class PlantProcess:
     def __init__(self, node: PlantNode, link: UdpLink, samples: int, period: float,
@@ -60,6 +60,9 @@ class PlantProcess:
     def _send_telemetry(self) -> int:
         frame = self.node.telemetry()
         t_us = usec(self.node.plant.t)
+        if len(self.sent_at) > SENT_AT_KEPT:  # set-points never answer most samples: keep the map small
+            for key in list(self.sent_at)[:SENT_AT_KEPT // 2]:
+                del self.sent_at[key]
         self.sent_at[t_us] = time.perf_counter_ns()
         self.link.send(frame)
         if self.tap:
@@ -144,9 +147,6 @@ class PlantProcess:
                 self._progress(k)
                 node.advance()
                 k += 1
-                if len(self.sent_at) > 1000:  # set-points never answer most samples: keep the map small
-                    for key in list(self.sent_at)[:500]:
-                        del self.sent_at[key]
             else:
                 self._receive(due - now)
             now = time.monotonic()
