@@ -92,7 +92,8 @@ class AutopilotNode:
             if not self.peer_lost and self.last_usec - tel.time_usec <= REORDER_WINDOW_USEC:
                 self.refused["stale telemetry"] += 1  # a late or duplicated copy of an older sample
                 return []
-            self.restarts += 1  # the plant restarted: start the controller afresh
+            self.restarts += 1  # the plant restarted: start the reference and the controller afresh
+            self.vehicle.restart()
             self.autopilot = build_autopilot(self.scenario, self.variant, self.vehicle.reference, self.parameters)
         self.last_usec = tel.time_usec
         self.peer_lost = False

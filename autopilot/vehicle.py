@@ -68,6 +68,12 @@ class Vehicle:
         if self._engage_pending:
             self._engage()
 
+    def restart(self) -> None:
+        """The plant restarted (its clock went back): the mode's reference starts again,
+        from the next sample's position and time."""
+        self.state = None
+        self._engage()
+
     def arm(self, armed: bool) -> None:
         if armed != self.armed:
             self.armed = armed

@@ -168,6 +168,23 @@ def test_hold_mode_holds_where_it_was_entered():
     assert loop.node.autopilot.controller.reference is loop.node.vehicle.scenario_reference  # no mission
 
 
+def test_a_restarted_plant_gets_the_mode_reference_from_its_new_start():
+    """HOLD entered at t = 2 s; the plant restarts at t = 0 elsewhere: the boat holds where
+    the new plant starts from its first sample on, not the old point on the old clock."""
+    loop = Loop()
+    loop.steps(200)
+    loop.send(loop.gcs.mav.command_long_encode(1, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, 1, HOLD, 0, 0, 0, 0, 0))
+    loop.steps(1)
+    old_hold = loop.node.autopilot.controller.reference(1e6)[:2]
+    loop.plant = PlantNode(load("paper"))  # a new plant: clock back to 0, at the start position
+    loop.steps(1)
+    assert loop.node.restarts == 1
+    start = loop.node.vehicle.state[:2]
+    assert start != old_hold
+    assert loop.node.autopilot.controller.reference(1e6) == (*start, 0.0, 0.0, 0.0, 0.0)
+    assert loop.node.vehicle.reference(0.0)[:2] == start
+
+
 def test_mission_upload_refuses_unsupported_items_and_keeps_the_old_mission():
     loop = Loop()
     mav = loop.gcs.mav
