@@ -25,7 +25,7 @@ from pathlib import Path
 import zenoh
 
 from bridge.config import ConfigError
-from bridge.link import LOOPBACK
+from bridge.link import bind_udp
 from bridge.stopping import event_on_signals, peak_rss_kib
 from bridge.wire import Codec, telemetry_sample
 from bridge.zenoh_session import add_options, open_session
@@ -44,6 +44,9 @@ def concrete_key(key: str) -> bool:
     except zenoh.ZError:
         return False
     return "*" not in key
+
+
+_to_json = json.JSONEncoder(allow_nan=False).encode  # made once: json.dumps builds one per call
 
 
 class DropOldestQueue:
@@ -115,14 +118,13 @@ class TelemetryBridge:
             kind, fields = sample
             sysid = m.get_srcSystem()
             key = f"msv/{sysid}/{kind}"
-            if not concrete_key(key):
+            if key not in self._publishers and not concrete_key(key):  # a key is checked once, when new
                 self.refused["name not usable in a key"] += 1
                 continue
             seq = self.seq[key]
             try:
-                payload = json.dumps({"seq": seq, "sysid": sysid, "compid": m.get_srcComponent(),
-                                      "msg": m.get_type(), "t_wall": t_wall, "t_sim": None, **fields},
-                                     allow_nan=False).encode()
+                payload = _to_json({"seq": seq, "sysid": sysid, "compid": m.get_srcComponent(),
+                                    "msg": m.get_type(), "t_wall": t_wall, "t_sim": None, **fields}).encode()
             except ValueError:
                 self.refused["non-finite value"] += 1
                 continue
@@ -210,10 +212,12 @@ def main(argv: list[str] | None = None) -> int:
     except zenoh.ZError:
         print(f"msv-bridge: --name {args.name!r} cannot be part of a zenoh key", file=sys.stderr)
         return 2
-    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 21)
     try:
-        sock.bind((LOOPBACK, args.port))
+        sock = bind_udp(args.port, rcvbuf=1 << 21)
+    except OSError as exc:
+        print(f"msv-bridge: {exc}", file=sys.stderr)
+        return 2
+    try:
         session = open_session(args)
     except (OSError, ConfigError) as exc:
         print(f"msv-bridge: {exc}", file=sys.stderr)

@@ -35,6 +35,19 @@ FLUSH_S = 0.5
 _ANY_JSON = json.dumps({"type": "object", "description": "msv-hil telemetry sample (docs/telemetry.md)"}).encode()
 
 
+
+def _line(key: str, t_recv_ns: int, encoding: str, payload: bytes, sample) -> str:
+    """One JSON Lines record. A one-line UTF-8 JSON payload goes in as received (it was
+    just parsed, so it is valid): encoding it again would cost as much as the parse."""
+    head = '{"key": %s, "t_recv": %r, "encoding": %s, ' % (json.dumps(key), t_recv_ns * 1e-9, json.dumps(encoding))
+    if sample is not None and b"\n" not in payload:
+        try:
+            return head + '"sample": ' + payload.decode("utf-8") + "}\n"
+        except UnicodeDecodeError:
+            pass
+    rest = {"sample": sample} if sample is not None else {"payload_hex": payload.hex()}
+    return head + json.dumps(rest)[1:] + "\n"
+
 class KeyTally:
     """Samples, sequence gaps and out-of-order numbers of one key."""
 
@@ -87,10 +100,11 @@ class TelemetryLog:
             except ValueError:
                 self.undecodable[key] += 1
         seq = sample.get("seq") if isinstance(sample, dict) else None
-        self.keys.setdefault(key, KeyTally()).add(seq if isinstance(seq, int) else None)
-        record = {"key": key, "t_recv": t_recv_ns * 1e-9, "encoding": encoding}
-        record.update({"sample": sample} if sample is not None else {"payload_hex": payload.hex()})
-        self.jsonl.write(json.dumps(record) + "\n")
+        tally = self.keys.get(key)
+        if tally is None:
+            tally = self.keys[key] = KeyTally()
+        tally.add(seq if isinstance(seq, int) else None)
+        self.jsonl.write(_line(key, t_recv_ns, encoding, payload, sample))
         channel = self.channels.get(key)
         if channel is None:
             json_key = sample is not None
