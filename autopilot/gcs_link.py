@@ -50,9 +50,9 @@ class GcsLink:
                 self.sock.sendto(frame, dest)
             except OSError as exc:  # nobody listening (ECONNREFUSED), full buffer (EAGAIN), ...
                 self.send_errors[type(exc).__name__] += 1
-        self.counters.sent(frame)
+        lengths = self.counters.sent(frame)
         if self.tlog:
-            self.tlog.write(frame)
+            self.tlog.write(frame, lengths)
 
     def receive(self) -> list[bytes]:
         """The datagrams waiting now (at most MAX_BATCH), without waiting."""
@@ -64,9 +64,9 @@ class GcsLink:
                 break
             if addr not in self.endpoints and addr not in self.peers and len(self.peers) < MAX_PEERS:
                 self.peers.append(addr)
-            self.counters.received(data)
+            lengths = self.counters.received(data)
             if self.tlog:
-                self.tlog.write(data)
+                self.tlog.write(data, lengths)
             out.append(data)
         return out
 

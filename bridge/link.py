@@ -34,6 +34,15 @@ def frames_of(datagram: bytes):
         i += length
 
 
+def _count(datagram: bytes, frames: Counter, nbytes: Counter) -> list[int]:
+    lengths = []
+    for kind, length in frames_of(datagram):
+        frames[kind] += 1
+        nbytes[kind] += length
+        lengths.append(length)
+    return lengths
+
+
 class LinkCounters:
     """Frames and bytes per kind of message, sent and received."""
 
@@ -45,17 +54,14 @@ class LinkCounters:
         self.tx_datagrams = 0
         self.rx_datagrams = 0
 
-    def sent(self, datagram: bytes) -> None:
+    def sent(self, datagram: bytes) -> list[int]:
+        """Count a datagram sent; the lengths of its frames (for the .tlog, which needs them too)."""
         self.tx_datagrams += 1
-        for kind, length in frames_of(datagram):
-            self.tx[kind] += 1
-            self.tx_bytes[kind] += length
+        return _count(datagram, self.tx, self.tx_bytes)
 
-    def received(self, datagram: bytes) -> None:
+    def received(self, datagram: bytes) -> list[int]:
         self.rx_datagrams += 1
-        for kind, length in frames_of(datagram):
-            self.rx[kind] += 1
-            self.rx_bytes[kind] += length
+        return _count(datagram, self.rx, self.rx_bytes)
 
     def as_dict(self) -> dict:
         return {"tx": dict(self.tx), "tx_bytes": dict(self.tx_bytes), "tx_datagrams": self.tx_datagrams,
@@ -69,10 +75,11 @@ class Tlog:
         self._fh = open(path, "wb")
         self._pack = struct.Struct(">Q").pack
 
-    def write(self, datagram: bytes) -> None:
+    def write(self, datagram: bytes, lengths: list[int]) -> None:
+        """One record per frame, as mavlogdump expects; `lengths` as LinkCounters walked them."""
         stamp = self._pack(int(time.time() * 1e6))
         i = 0
-        for _, length in frames_of(datagram):  # one record per frame, as mavlogdump expects
+        for length in lengths:
             self._fh.write(stamp + datagram[i:i + length])
             i += length
 
@@ -113,9 +120,9 @@ class UdpLink:
             self.sock.sendto(datagram, self.peer)
         except OSError:  # peer gone (ICMP port unreachable): the watchdogs notice, the link goes on
             return
-        self.counters.sent(datagram)
+        lengths = self.counters.sent(datagram)
         if self.tlog:
-            self.tlog.write(datagram)
+            self.tlog.write(datagram, lengths)
 
     def recv(self, timeout: float) -> bytes | None:
         """One datagram, waiting at most `timeout` seconds (0: poll)."""
@@ -126,9 +133,9 @@ class UdpLink:
             data = self.sock.recv(65535)
         except (BlockingIOError, TimeoutError, ConnectionRefusedError, InterruptedError):
             return None
-        self.counters.received(data)
+        lengths = self.counters.received(data)
         if self.tlog:
-            self.tlog.write(data)
+            self.tlog.write(data, lengths)
         return data
 
     def close(self) -> None:
