@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 
 from autopilot.parameters import ParameterTable
-from autopilot.reference import make_reference
+from autopilot.reference import reference_from
 from autopilot.variants import Autopilot, make_autopilot
 from autopilot.vehicle import Vehicle
 from bridge.record import Recorder
@@ -26,8 +26,7 @@ COLUMNS = ("t", "omega_u", "omega_r", "held_u", "held_r", "fired_u", "fired_r") 
 
 
 def scenario_reference(scenario: Scenario):
-    ref = dict(scenario.reference)
-    return make_reference(ref.pop("kind"), **ref)
+    return reference_from(scenario.reference)
 
 
 def build_autopilot(scenario: Scenario, variant: str, reference=None,
@@ -35,7 +34,7 @@ def build_autopilot(scenario: Scenario, variant: str, reference=None,
     """A fresh controller for ``scenario`` (its reference and parameters unless given)."""
     groups = parameters.groups if parameters is not None else dict(
         gains=scenario.gains, rbf=scenario.rbf, trigger=scenario.trigger, los_pid=scenario.los_pid)
-    return make_autopilot(variant, reference or scenario_reference(scenario), **groups,
+    return make_autopilot(variant, scenario_reference(scenario) if reference is None else reference, **groups,
                           bounds_u=scenario.bounds_u, bounds_r=scenario.bounds_r)
 
 

@@ -10,9 +10,9 @@ Constructor parameters are floats or 2-tuples with float defaults, so that
 from __future__ import annotations
 
 import math
-from typing import Callable
+from typing import Any, Callable, Mapping
 
-__all__ = ["Circle", "Sinusoid", "FigureEight", "StraightLine", "REFERENCES", "make_reference",
+__all__ = ["Circle", "Sinusoid", "FigureEight", "StraightLine", "REFERENCES", "make_reference", "reference_from",
            "path_heading"]
 
 RefSample = tuple[float, float, float, float, float, float]
@@ -201,3 +201,9 @@ def make_reference(kind: str, **params) -> Callable[[float], RefSample]:
         raise ValueError(f"unknown reference kind {kind!r}; expected one of {', '.join(REFERENCES)}") from None
     params = {k: tuple(v) if isinstance(v, list) else v for k, v in params.items()}
     return cls(**params)
+
+
+def reference_from(spec: Mapping[str, Any]) -> Callable[[float], RefSample]:
+    """A reference from its mapping ``{"kind": ..., **params}`` (a scenario's [reference])."""
+    params = dict(spec)
+    return make_reference(params.pop("kind"), **params)

@@ -35,7 +35,7 @@ from typing import Any, Callable, Mapping, Sequence
 from autopilot.backstepping import BacksteppingController
 from autopilot.los_pid import LosPid
 from autopilot.params import BacksteppingGains, LosPidParams, RbfParams, TriggerParams
-from autopilot.reference import make_reference
+from autopilot.reference import reference_from
 from autopilot.trigger import make_trigger_pair, retune_trigger_pair
 
 __all__ = ["Autopilot", "make_autopilot", "VARIANTS"]
@@ -116,9 +116,7 @@ def _reference(reference: Callable | Mapping[str, Any]):
     if callable(reference):
         return reference
     if isinstance(reference, Mapping):
-        params = dict(reference)
-        kind = params.pop("kind")
-        return make_reference(kind, **params)
+        return reference_from(reference)
     raise TypeError("reference: expected a callable ref(t) or a mapping {'kind': ..., **params}")
 
 

@@ -14,7 +14,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from autopilot.reference import make_reference  # noqa: E402
+from autopilot.reference import reference_from  # noqa: E402
 from bridge.results import RunResult  # noqa: E402
 
 FIGURES = ("fig1_trajectory", "fig2_position_heading", "fig3_velocity_tracking", "fig4_tracking_errors",
@@ -35,8 +35,7 @@ def _style(results: list[RunResult]) -> list[dict]:
 
 
 def _reference_xy(result: RunResult, t: np.ndarray) -> np.ndarray:
-    ref = dict(result.scenario.reference)
-    reference = make_reference(ref.pop("kind"), **ref)
+    reference = reference_from(result.scenario.reference)
     return np.array([reference(ti)[:2] for ti in t])
 
 

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from autopilot.reference import make_reference
+from autopilot.reference import reference_from
 from bridge.scenario import Scenario
 
 SATURATED_SHARE = 0.9  # a channel is saturated when |tau| >= 0.9 |tau_M| on its side
@@ -51,8 +51,7 @@ class RunResult:
 
 
 def position_error(result: RunResult) -> np.ndarray:
-    ref = dict(result.scenario.reference)
-    reference = make_reference(ref.pop("kind"), **ref)
+    reference = reference_from(result.scenario.reference)
     s = result.states
     xy_r = np.array([reference(t)[:2] for t in s["t"]])
     return np.hypot(s["x"] - xy_r[:, 0], s["y"] - xy_r[:, 1])
