@@ -70,14 +70,16 @@ def add_arguments(p: argparse.ArgumentParser) -> argparse._ArgumentGroup:
 
 def build(args, node, key: bytes | None) -> GcsService | None:
     """The service the options ask for (None with --no-gcs); OSError if its port cannot be bound."""
-    node.vehicle.arm(not args.disarmed)
-    node.vehicle.set_mode(_MODES[args.mode])
-    node.vehicle.notices.clear()  # the start state is no change
     if args.no_gcs:
         return None
     rates = dict(DEFAULT_RATES_HZ, **dict(args.gcs_rate))
     link = GcsLink(args.gcs or [DEFAULT_ENDPOINT], args.gcs_port, Tlog(args.gcs_tlog) if args.gcs_tlog else None)
     return GcsService(GroundStation(node, args.origin, rates, key), link)
+
+
+def start_state(args) -> dict:
+    """The vehicle's armed state and mode at start, as AutopilotNode takes them."""
+    return {"armed": not args.disarmed, "mode": _MODES[args.mode]}
 
 
 def _endpoint(text: str):

@@ -11,7 +11,7 @@ import math
 from autopilot.parameters import ParameterTable
 from autopilot.reference import reference_from
 from autopilot.variants import Autopilot, make_autopilot
-from autopilot.vehicle import Vehicle
+from autopilot.vehicle import AUTO, Vehicle
 from bridge.record import Recorder
 from bridge.scenario import Scenario
 from bridge.wire import (AUTOPILOT_COMPONENT, MSG_HEARTBEAT, MSG_ODOMETRY, VESSEL_SYSTEM_ID, Codec,
@@ -42,10 +42,10 @@ class AutopilotNode:
     """Runs one controller variant on the telemetry it is sent."""
 
     def __init__(self, scenario: Scenario, variant: str, lockstep: bool,
-                 system_id: int = VESSEL_SYSTEM_ID, vehicle: Vehicle | None = None):
+                 system_id: int = VESSEL_SYSTEM_ID, armed: bool = True, mode: int = AUTO):
         self.scenario = scenario
         self.parameters = ParameterTable(scenario.gains, scenario.rbf, scenario.trigger, scenario.los_pid)
-        self.vehicle = vehicle or Vehicle(scenario_reference(scenario), DEFAULT_MISSION_SPEED)
+        self.vehicle = Vehicle(scenario_reference(scenario), DEFAULT_MISSION_SPEED, armed=armed, mode=mode)
         self.variant = variant
         self.lockstep = lockstep
         self.system_id = system_id

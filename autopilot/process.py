@@ -113,7 +113,8 @@ def main(argv: list[str] | None = None) -> int:
         link = UdpLink(args.port, args.plant_port)
     except (OSError, ValueError) as exc:
         return refuse("msv-autopilot", exc)
-    node = AutopilotNode(sc, args.controller, lockstep=args.clock == "lockstep", system_id=args.system_id)
+    node = AutopilotNode(sc, args.controller, lockstep=args.clock == "lockstep", system_id=args.system_id,
+                         **gcs_service.start_state(args))
     try:
         gcs = gcs_service.build(args, node, key)
     except (OSError, ValueError) as exc:
