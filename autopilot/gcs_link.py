@@ -39,13 +39,14 @@ class GcsLink:
         self.sock.setblocking(False)
         self.port = self.sock.getsockname()[1]
         self.endpoints = list(endpoints)
-        self.peers: list[tuple[str, int]] = []
+        self.peers: list[tuple[str, int]] = []  # clients that wrote to us from elsewhere
+        self.destinations = list(self.endpoints)  # endpoints, then peers: where each frame goes
         self.counters = LinkCounters()
         self.send_errors: Counter[str] = Counter()
         self.tlog = tlog
 
     def send(self, frame: bytes) -> None:
-        for dest in self.endpoints + self.peers:
+        for dest in self.destinations:
             try:
                 self.sock.sendto(frame, dest)
             except OSError as exc:  # nobody listening (ECONNREFUSED), full buffer (EAGAIN), ...
@@ -62,8 +63,9 @@ class GcsLink:
                 data, addr = self.sock.recvfrom(65535)
             except (BlockingIOError, ConnectionRefusedError, InterruptedError):
                 break
-            if addr not in self.endpoints and addr not in self.peers and len(self.peers) < MAX_PEERS:
+            if addr not in self.destinations and len(self.peers) < MAX_PEERS:
                 self.peers.append(addr)
+                self.destinations.append(addr)
             lengths = self.counters.received(data)
             if self.tlog:
                 self.tlog.write(data, lengths)
