@@ -40,7 +40,6 @@ class AutopilotProcess:
         self.telemetry_timeout = telemetry_timeout
         self.heartbeat_period = heartbeat_period
         self.last_telemetry: float | None = None
-        self.failsafe = False
         self.failsafe_entries = 0
         self.next_heartbeat = 0.0
 
@@ -57,11 +56,11 @@ class AutopilotProcess:
                     link.send(b"".join(replies))  # set-point and acknowledgement in one datagram
                 if node.telemetry_received > before:
                     self.last_telemetry = now
-                    if self.failsafe:
+                    if node.vehicle.failsafe:
                         self._set_failsafe(False, "Failsafe cleared: telemetry back")
                         print(f"msv-autopilot: telemetry back at t={node.last_usec * 1e-6:.3f} s: "
                               f"failsafe cleared", file=sys.stderr, flush=True)
-            if (not self.failsafe and self.last_telemetry is not None
+            if (not node.vehicle.failsafe and self.last_telemetry is not None
                     and now - self.last_telemetry > self.telemetry_timeout):
                 self._set_failsafe(True, "FAILSAFE: no telemetry, commanding zero")
                 self.failsafe_entries += 1
@@ -69,15 +68,13 @@ class AutopilotProcess:
                 print(f"msv-autopilot: FAILSAFE: no telemetry for {now - self.last_telemetry:.2f} s: "
                       f"commanding zero", file=sys.stderr, flush=True)
             if now >= self.next_heartbeat:
-                link.send(node.codec.heartbeat(*heartbeat_fields(node.vehicle, self.failsafe)))
+                link.send(node.codec.heartbeat(*heartbeat_fields(node.vehicle)))
                 self.next_heartbeat = now + self.heartbeat_period
             if gcs and now >= gcs.next_service:
-                gcs.service(now, loop_running=self.last_telemetry is not None and not self.failsafe)
+                gcs.service(now, loop_running=self.last_telemetry is not None and not node.vehicle.failsafe)
 
     def _set_failsafe(self, on: bool, text: str) -> None:
-        self.failsafe = on
-        if self.gcs:
-            self.gcs.ground.reporter.failsafe = on
+        self.node.vehicle.failsafe = on
         self.node.vehicle.notices.append((mavlink.MAV_SEVERITY_CRITICAL if on else mavlink.MAV_SEVERITY_NOTICE, text))
 
     def save(self, out: Path) -> None:
@@ -85,7 +82,7 @@ class AutopilotProcess:
         self.node.log.save(out / "autopilot.npz")
         info = {"autopilot": self.node.counts(), "link": self.link.counters.as_dict(),
                 "peak_rss_kib": peak_rss_kib(),
-                "failsafe_entries": self.failsafe_entries, "failsafe": self.failsafe,
+                "failsafe_entries": self.failsafe_entries, "failsafe": self.node.vehicle.failsafe,
                 "gcs": self.gcs.as_dict() if self.gcs else None}
         (out / "autopilot.json").write_text(json.dumps(info, indent=2))
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 
+from autopilot.command_filter import wrap_angle
 from autopilot.geodesy import to_global
 from autopilot.vehicle import AUTO, GUIDED
 from bridge.wire import Codec, mavlink
@@ -87,7 +88,6 @@ class Reporter:
         self.codec = codec
         self.node = node
         self.origin = origin
-        self.failsafe = False  # set by the process: telemetry from the plant lost
         self.encoders = {STREAM_IDS["HEARTBEAT"]: self.heartbeat, STREAM_IDS["SYS_STATUS"]: self._sys_status,
                          STREAM_IDS["ATTITUDE"]: self._attitude,
                          STREAM_IDS["LOCAL_POSITION_NED"]: self._local_position,
@@ -122,18 +122,18 @@ class Reporter:
 
     # -- messages ---------------------------------------------------------------------
     def heartbeat(self) -> list[bytes]:
-        return [self.codec.heartbeat(*heartbeat_fields(self.node.vehicle, self.failsafe))]
+        return [self.codec.heartbeat(*heartbeat_fields(self.node.vehicle))]
 
     def _sys_status(self) -> list[bytes]:
         enabled = _SENSORS if self.node.vehicle.active else 0
-        health = 0 if self.failsafe else _SENSORS | _NO_FENCE
+        health = 0 if self.node.vehicle.failsafe else _SENSORS | _NO_FENCE
         errors = min(0xFFFF, sum(self.node.codec.rejected.values()) + sum(self.codec.rejected.values()))
         m = self.codec.mav.sys_status_encode(_SENSORS, enabled, health, 0, 0xFFFF, -1, -1, 0, errors, 0, 0, 0, 0)
         return [self.codec.pack(m)]
 
     def _attitude(self) -> list[bytes]:
         ms, st = self._sample()
-        psi = math.remainder(st[2], 2 * math.pi)
+        psi = wrap_angle(st[2])
         return [self.codec.pack(self.codec.mav.attitude_encode(ms, 0.0, 0.0, psi, 0.0, 0.0, st[5]))]
 
     def _local_position(self) -> list[bytes]:
@@ -183,13 +183,13 @@ class Reporter:
         return [self.codec.pack(m)]
 
 
-def heartbeat_fields(vehicle, failsafe: bool) -> tuple[int, int, int, int, int]:
+def heartbeat_fields(vehicle) -> tuple[int, int, int, int, int]:
     """(type, autopilot, base_mode, custom_mode, system_status) of the boat's HEARTBEAT."""
     base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_HIL_ENABLED
     if vehicle.armed:
         base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
     if vehicle.mode in (AUTO, GUIDED):
         base |= mavlink.MAV_MODE_FLAG_GUIDED_ENABLED | (mavlink.MAV_MODE_FLAG_AUTO_ENABLED if vehicle.mode == AUTO else 0)
-    status = (mavlink.MAV_STATE_CRITICAL if failsafe else mavlink.MAV_STATE_ACTIVE if vehicle.armed
+    status = (mavlink.MAV_STATE_CRITICAL if vehicle.failsafe else mavlink.MAV_STATE_ACTIVE if vehicle.armed
               else mavlink.MAV_STATE_STANDBY)
     return mavlink.MAV_TYPE_SURFACE_BOAT, mavlink.MAV_AUTOPILOT_GENERIC, base, vehicle.mode, status

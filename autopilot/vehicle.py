@@ -50,6 +50,7 @@ class Vehicle:
         self.t: float | None = None
         self.state: Sequence[float] | None = None
         self.converged = False
+        self.failsafe = False  # telemetry from the plant lost (set by msv-autopilot)
         self.notices: deque[tuple[int, str]] = deque(maxlen=32)
         self._engage_pending = mode != AUTO
 
