@@ -20,7 +20,7 @@ from bridge.config import ConfigError
 from bridge.figures import draw
 from bridge.launch import LaunchError
 from bridge.progress import Progress
-from bridge.results import RunResult, write_csv, write_metrics
+from bridge.results import RunResult, cell, write_csv, write_metrics
 
 COMPARISON = "no-sat-comp"
 TABLE_KEYS = ("rms_position_error_m", "max_position_error_m", "final_position_error_m", "rms_heading_error_rad",
@@ -79,8 +79,8 @@ def cmd_run(args) -> int:
     figs = draw(runs, out / "figures")
     print(f"scenario {sc.name}, controller {args.controller}, transport {args.transport}"
           + (f" ({args.clock})" if args.transport == "mavlink" else ""))
-    print(f"  rms position error {_fmt(m['rms_position_error_m'])} m after {sc.settle_time:g} s, "
-          f"max {_fmt(m['max_position_error_m'])} m; final {_fmt(m['final_position_error_m'])} m; "
+    print(f"  rms position error {cell(m['rms_position_error_m'])} m after {sc.settle_time:g} s, "
+          f"max {cell(m['max_position_error_m'])} m; final {cell(m['final_position_error_m'])} m; "
           f"set-points {m['setpoint_messages']} of {m['steps']} steps")
     print(f"  metrics:  {out / 'metrics.json'}")
     print(f"  series:   {out / 'timeseries.csv'}")
@@ -130,18 +130,12 @@ def cmd_compare(args) -> int:
     return 0
 
 
-def _fmt(v) -> str:
-    if v is None:
-        return "-"
-    if isinstance(v, float):
-        return f"{v:.4g}"
-    return str(v)
 
 
 def compare_table(rows: list[dict]) -> str:
     head = "| metric | " + " | ".join(r["controller"] for r in rows) + " |\n"
     head += "|---|" + "---|" * len(rows) + "\n"
-    body = "".join(f"| {k} | " + " | ".join(_fmt(r.get(k)) for r in rows) + " |\n" for k in TABLE_KEYS)
+    body = "".join(f"| {k} | " + " | ".join(cell(r.get(k)) for r in rows) + " |\n" for k in TABLE_KEYS)
     sc = rows[0]
     return (f"Scenario `{sc['scenario']}`, {sc['duration_s']:g} s at dt = {sc['dt_s']:g} s ({sc['steps']} steps), "
             f"coefficients {sc['coefficients']}, transport {sc['transport']}; errors over t >= {sc['settle_time_s']:g} s.\n\n"

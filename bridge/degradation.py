@@ -25,7 +25,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 from bridge import launch  # noqa: E402
 from bridge.faultproxy import Faults  # noqa: E402
-from bridge.results import metrics  # noqa: E402
+from bridge.results import cell, metrics  # noqa: E402
 from bridge.scenario import Scenario, load  # noqa: E402
 
 LOSSES = (0.05, 0.2, 0.5)
@@ -74,12 +74,10 @@ def study(sc: Scenario, out: Path, losses=LOSSES, burst: float = 1.0, seed: int 
 
 
 def table(sc: Scenario, rows: list[dict]) -> str:
-    def fmt(v):
-        return f"{v:.4g}" if isinstance(v, float) else str(v)
     head = (f"Scenario `{sc.name}`, real time, {sc.duration:g} s; errors over t >= {sc.settle_time:g} s; "
             f"loss on both directions (telemetry and set-points).\n\n"
             "| " + " | ".join(COLUMNS) + " |\n|" + "---|" * len(COLUMNS) + "\n")
-    return head + "".join("| " + " | ".join(fmt(r[k]) for k in COLUMNS) + " |\n" for r in rows)
+    return head + "".join("| " + " | ".join(cell(r[k]) for k in COLUMNS) + " |\n" for r in rows)
 
 
 def plot(rows: list[dict], path: Path) -> None:

@@ -22,7 +22,7 @@ from pymavlink.dialects.v20.common import MAVLink_header
 MAGIC_V2 = 0xFD
 HEADER_LEN = 10
 CRC_LEN = 2
-_HEADER = struct.Struct("<BBBBBBBHB")  # magic, len, incompat, compat, seq, sys, comp, id low 16, id high 8
+HEADER = struct.Struct("<BBBBBBBHB")  # magic, len, incompat, compat, seq, sys, comp, id low 16, id high 8
 _CRC = struct.Struct("<H")
 
 
@@ -79,7 +79,7 @@ class Frames:
 
     def _frame(self, kind: _Kind, seq: int, body: bytes) -> bytes:
         mav = self.mav
-        head = _HEADER.pack(MAGIC_V2, len(body), 0, 0, seq, mav.srcSystem, mav.srcComponent,
+        head = HEADER.pack(MAGIC_V2, len(body), 0, 0, seq, mav.srcSystem, mav.srcComponent,
                             kind.id & 0xFFFF, kind.id >> 16)
         frame = head + body
         return frame + _CRC.pack(mcrf4xx(frame[1:] + kind.crc_extra))
@@ -93,7 +93,7 @@ class Frames:
         while pos < end:
             if end - pos < HEADER_LEN + CRC_LEN:
                 return None
-            magic, mlen, incompat, compat, seq, sysid, compid, id_low, id_high = _HEADER.unpack_from(datagram, pos)
+            magic, mlen, incompat, compat, seq, sysid, compid, id_low, id_high = HEADER.unpack_from(datagram, pos)
             kind = self.kinds.get(id_low | (id_high << 16))
             stop = pos + HEADER_LEN + mlen
             if magic != MAGIC_V2 or incompat != 0 or kind is None or stop + CRC_LEN > end:

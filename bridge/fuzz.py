@@ -30,6 +30,7 @@ import sys
 import time
 
 from autopilot.parameters import PARAMS
+from bridge.frames import HEADER
 from bridge.link import LOOPBACK
 from bridge.wire import AUTOPILOT_COMPONENT, PLANT_COMPONENT, VESSEL_SYSTEM_ID, mavlink, odometry_fields, setpoint_fields
 
@@ -38,7 +39,6 @@ from bridge.wire import AUTOPILOT_COMPONENT, PLANT_COMPONENT, VESSEL_SYSTEM_ID, 
 QUEUE_LIMIT = 64 * 1024
 DRAIN_TIMEOUT_S = 10.0  # at the end, wait this long at most for the receivers to read their queues
 _MARKERS = (mavlink.PROTOCOL_MARKER_V1, mavlink.PROTOCOL_MARKER_V2)
-_HEADER = struct.Struct("<BBBBBBBHB")
 _ABSURD = (math.nan, math.inf, -math.inf, 1e30, -1e30, 3.4e38)
 # who the frames pretend to come from: the receiver's peer (a ground station is system 255)
 SENDERS = {"plant": (VESSEL_SYSTEM_ID, AUTOPILOT_COMPONENT), "autopilot": (VESSEL_SYSTEM_ID, PLANT_COMPONENT),
@@ -113,7 +113,7 @@ class Forger:
         while (msgid := rng.randrange(1 << 24)) in mavlink.mavlink_map:
             pass
         body = rng.randbytes(rng.randrange(1, 256))
-        head = _HEADER.pack(mavlink.PROTOCOL_MARKER_V2, len(body), 0, 0, rng.randrange(256), self.system_id,
+        head = HEADER.pack(mavlink.PROTOCOL_MARKER_V2, len(body), 0, 0, rng.randrange(256), self.system_id,
                             self.peer, msgid & 0xFFFF, msgid >> 16)
         return head + body + rng.randbytes(2)
 

@@ -155,3 +155,10 @@ def write_metrics(result: RunResult, path: Path, extra: dict | None = None) -> d
         m.update(extra)
     path.write_text(json.dumps(m, indent=2, sort_keys=False) + "\n")
     return m
+
+
+def cell(v, digits: int = 4) -> str:
+    """A value as a markdown table cell: floats to `digits` significant figures, None as '-'."""
+    if v is None:
+        return "-"
+    return f"{v:.{digits}g}" if isinstance(v, float) else str(v)

@@ -15,7 +15,7 @@ from autopilot.node import build_autopilot
 from bridge import inprocess, launch
 from bridge.benchmarks import controller_step, floors, gcs, plant_step, plots, zenoh
 from bridge.progress import Progress
-from bridge.results import latency_summary, metrics, spread
+from bridge.results import cell, latency_summary, metrics, spread
 from bridge.scenario import load
 from plant_sim.node import build_plant
 
@@ -150,10 +150,6 @@ def run_all(out: Path, quick: bool = False) -> dict:
     return results
 
 
-def _f(x, digits=3) -> str:
-    return f"{x:.{digits}g}" if isinstance(x, float) else str(x)
-
-
 def report(r: dict) -> str:
     m = r["machine"]
     lines = [
@@ -212,8 +208,8 @@ def report(r: dict) -> str:
               "| scenario | periodic set-points | rms error periodic (m) | event-triggered set-points | "
               "rms error event-triggered (m) | savings | rms ratio |", "|---|---|---|---|---|---|---|"]
     for name, v in r["event-triggered vs periodic"].items():
-        lines.append(f"| {name} | {v['periodic']['setpoint_messages']} | {_f(v['periodic']['rms_position_error_m'])} | "
-                     f"{v['paper']['setpoint_messages']} | {_f(v['paper']['rms_position_error_m'])} | "
+        lines.append(f"| {name} | {v['periodic']['setpoint_messages']} | {cell(v['periodic']['rms_position_error_m'], 3)} | "
+                     f"{v['paper']['setpoint_messages']} | {cell(v['paper']['rms_position_error_m'], 3)} | "
                      f"{100 * v['savings']:.1f} % | {v['rms_ratio']:.3f} |")
     g = r["ground-station link"]
     lines += ["", "## Ground-station link: cost to the control loop", "",
