@@ -73,6 +73,7 @@ import math
 from operator import mul
 from typing import Callable, Sequence
 
+from autopilot.actuator_model import ActuatorModel
 from autopilot.command_filter import CommandFilter, wrap_angle
 from autopilot.params import BacksteppingGains, RbfParams
 from autopilot.rbf import RBFNetwork
@@ -153,11 +154,11 @@ class BacksteppingController:
                  "W_u", "W_r", "dhat_u", "dhat_r", "filter_u", "filter_psi", "filter_r", "faults", "samples",
                  "output", "_psi_c", "_sig", "_lim_u", "_lim_r", "_pos_u", "_neg_u", "_pos_r", "_neg_r",
                  "_d2", "_dp2", "_z2", "_gl_wu", "_gl_wr", "_r_max", "_crab", "_dt_d", "_Edu", "_Edr", "_k",
-                 "_held_key", "_Sp")
+                 "_held_key", "_Sp", "actuator_model", "xi_u", "xi_r", "_kx", "_dt_x", "_Ex")
 
     def __init__(self, gains: BacksteppingGains | None, rbf: RbfParams | RBFNetwork | None,
                  reference: Callable[[float], Sequence[float]], saturation_aware: bool = True,
-                 bounds_u=(-100.0, 200.0), bounds_r=(-10.0, 20.0)):
+                 bounds_u=(-100.0, 200.0), bounds_r=(-10.0, 20.0), actuator_model: ActuatorModel | None = None):
         g = gains if gains is not None else BacksteppingGains()
         if not callable(reference):
             raise TypeError("reference must be callable: ref(t) -> (x_r, y_r, xd, yd, xdd, ydd)")
@@ -176,6 +177,9 @@ class BacksteppingController:
         self.output = (0.0, 0.0)
         self._psi_c: float | None = None
         self._sig: tuple = (0.0,) * len(SIGNAL_NAMES)
+        self.actuator_model = actuator_model
+        self.xi_u = 0.0
+        self.xi_r = 0.0
         self._set_gains(g)
 
     def _build_networks(self, rbf: RbfParams | RBFNetwork | None) -> None:
@@ -215,6 +219,11 @@ class BacksteppingController:
         self._Edu = self._Edr = 1.0
         self._k = (g.k11, g.k12, g.k21, g.k22, g.k31, g.k32, g.k41, g.k42, g.m_u, g.m_r,
                    1.0 / g.w_u, 1.0 / g.w_r, g.alpha_eps, g.dt_max)
+        # the auxiliary system's decay rates; 0 without an actuator model, so that the
+        # -k_xi xi terms of the control law vanish exactly (xi stays 0)
+        self._kx = (g.k_xi_u, g.k_xi_r) if self.actuator_model is not None else (0.0, 0.0)
+        self._dt_x = -1.0
+        self._Ex = (1.0, 1.0)
 
     # ------------------------------------------------------------------ logging
     @property
@@ -224,6 +233,8 @@ class BacksteppingController:
         s["dhat_r"] = self.dhat_r
         s["W_u_norm"] = _hypot(*self.W_u)
         s["W_r_norm"] = _hypot(*self.W_r)
+        s["xi_u"] = self.xi_u
+        s["xi_r"] = self.xi_r
         return s
 
     # ------------------------------------------------------------------ control
@@ -285,9 +296,15 @@ class BacksteppingController:
             r_c = rmax if r_c > 0.0 else -rmax
         r_s, r_sd = self.filter_r.update(r_c, dt)
 
-        # --- velocity errors, eq. (14)
-        ue = u - u_s
-        re = r - r_s
+        # --- velocity errors, eq. (14); with an actuator model (-aw variants) the law works
+        # on z = e - xi, xi the auxiliary system's state (docs/paper-mapping.md, "Anti-windup")
+        ue = e_u = u - u_s
+        re = e_r = r - r_s
+        if self.actuator_model is not None:
+            if dt > 0.0:
+                self._auxiliary(held, dt)
+            ue = e_u - self.xi_u
+            re = e_r - self.xi_r
 
         # --- regressors, eq. (16)
         S = self.network.activations((u, v, r))
@@ -339,10 +356,11 @@ class BacksteppingController:
 
         # --- control, eq. (17) (phi_r: + r*' - psi_e, see notes 3.6)
         z2 = self._z2
+        kxu, kxr = self._kx
         phi_u = m_u * (-k21 * ue - k22 * ue / _sqrt(ue * ue + z2) - sum(map(mul, Wu, Su))
-                       + u_sd - tu * self.dhat_u)
+                       + u_sd - tu * self.dhat_u - kxu * self.xi_u)
         phi_r = m_r * (-k41 * re - k42 * re / _sqrt(re * re + z2) - sum(map(mul, Wr, Sr))
-                       + r_sd - pe - tr * self.dhat_r)
+                       + r_sd - pe - tr * self.dhat_r - kxr * self.xi_r)
         lim = self._lim_u
         if not -lim <= phi_u <= lim:
             phi_u = lim if phi_u > 0.0 else -lim if phi_u < 0.0 else self.output[0]
@@ -351,8 +369,23 @@ class BacksteppingController:
             phi_r = lim if phi_r > 0.0 else -lim if phi_r < 0.0 else self.output[1]
         out = (phi_u, phi_r)
         self.output = out
-        self._sig = (xr, yr, xe, ye, psi_c, psi_s, pe, u_c, u_s, u_sd, r_c, r_s, r_sd, ue, re)
+        self._sig = (xr, yr, xe, ye, psi_c, psi_s, pe, u_c, u_s, u_sd, r_c, r_s, r_sd, e_u, e_r)
         return out
+
+    def _auxiliary(self, held: Sequence[float], dt: float) -> None:
+        """xi' = -k_xi xi + (tau_hat - held)/m per channel, exact over dt for the deficit held
+        over the interval (ZOH): each step is a convex combination of xi and the deficit's
+        equilibrium (tau_hat - held)/(m k_xi), so |xi| stays within the larger of |xi(0)| and
+        the largest |tau_hat - held|/(m k_xi)."""
+        tau_u, tau_r = self.actuator_model.applied(held, dt)
+        kxu, kxr = self._kx
+        if dt != self._dt_x:
+            self._dt_x = dt
+            self._Ex = (_exp(-kxu * dt), _exp(-kxr * dt))
+        Eu, Er = self._Ex
+        _, _, _, _, _, _, _, _, m_u, m_r, _, _, _, _ = self._k
+        self.xi_u = self.xi_u * Eu + (1.0 - Eu) * (tau_u - held[0]) / (m_u * kxu)
+        self.xi_r = self.xi_r * Er + (1.0 - Er) * (tau_r - held[1]) / (m_r * kxr)
 
     def normalised_command(self, held: Sequence[float]) -> tuple[float, float]:
         """p = held / |tau_M(held)| per channel (+-1 at the bounds), clamped to +-1e6; NaN -> 0."""

@@ -38,7 +38,8 @@ def build_autopilot(scenario: Scenario, variant: str, reference=None,
                     parameters: ParameterTable | None = None) -> Autopilot:
     """A fresh controller for ``scenario`` (its reference and parameters unless given)."""
     groups = parameters.controller_groups() if parameters is not None else dict(
-        gains=scenario.gains, rbf=scenario.rbf, trigger=scenario.trigger, los_pid=scenario.los_pid)
+        gains=scenario.gains, rbf=scenario.rbf, trigger=scenario.trigger, los_pid=scenario.los_pid,
+        actuators=scenario.actuator_model)
     return make_autopilot(variant, scenario_reference(scenario) if reference is None else reference, **groups,
                           bounds_u=scenario.bounds_u, bounds_r=scenario.bounds_r)
 
@@ -49,7 +50,8 @@ class AutopilotNode:
     def __init__(self, scenario: Scenario, variant: str, lockstep: bool,
                  system_id: int = VESSEL_SYSTEM_ID, armed: bool = True, mode: int = AUTO):
         self.scenario = scenario
-        self.parameters = ParameterTable(scenario.gains, scenario.rbf, scenario.trigger, scenario.los_pid)
+        self.parameters = ParameterTable(scenario.gains, scenario.rbf, scenario.trigger, scenario.los_pid,
+                                         actuators=scenario.actuator_model)
         self.vehicle = Vehicle(scenario_reference(scenario), self.parameters.groups["vehicle"], armed=armed, mode=mode)
         self.variant = variant
         self.lockstep = lockstep
@@ -207,7 +209,8 @@ class AutopilotNode:
     def apply_parameters(self, rebuild_networks: bool) -> None:
         """The parameter table's values take effect from the next control step."""
         g = self.parameters.groups
-        self.autopilot.retune(g["gains"], g["rbf"] if rebuild_networks else None, g["trigger"], g["los_pid"])
+        self.autopilot.retune(g["gains"], g["rbf"] if rebuild_networks else None, g["trigger"], g["los_pid"],
+                              g["actuators"])
         self.vehicle.settings = g["vehicle"]
 
     def failsafe_setpoint(self) -> bytes:

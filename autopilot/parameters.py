@@ -24,13 +24,14 @@ from dataclasses import dataclass
 
 from pathlib import Path
 
-from autopilot.params import BacksteppingGains, LosPidParams, RbfParams, TriggerParams, VehicleParams
+from autopilot.params import ActuatorModelParams, BacksteppingGains, LosPidParams, RbfParams, TriggerParams, VehicleParams
 
-# (group, prefix, dataclass): the first four groups are the keywords of make_autopilot /
+# (group, prefix, dataclass): the groups but "vehicle" are the keywords of make_autopilot /
 # Autopilot.retune (CONTROLLER_GROUPS); "vehicle" is the Vehicle's
 GROUPS = (("gains", "BS_", BacksteppingGains), ("rbf", "NN_", RbfParams),
-          ("trigger", "ET_", TriggerParams), ("los_pid", "LOS_", LosPidParams), ("vehicle", "", VehicleParams))
-CONTROLLER_GROUPS = ("gains", "rbf", "trigger", "los_pid")
+          ("trigger", "ET_", TriggerParams), ("los_pid", "LOS_", LosPidParams),
+          ("actuators", "AM_", ActuatorModelParams), ("vehicle", "", VehicleParams))
+CONTROLLER_GROUPS = ("gains", "rbf", "trigger", "los_pid", "actuators")
 PARAM_ID_LEN = 16
 
 
@@ -67,8 +68,9 @@ class ParameterTable:
     """Current values of every parameter group; ``set`` validates and replaces a group."""
 
     def __init__(self, gains: BacksteppingGains, rbf: RbfParams, trigger: TriggerParams, los_pid: LosPidParams,
-                 vehicle: VehicleParams = VehicleParams()):
-        self.groups = {"gains": gains, "rbf": rbf, "trigger": trigger, "los_pid": los_pid, "vehicle": vehicle}
+                 vehicle: VehicleParams = VehicleParams(), actuators: ActuatorModelParams = ActuatorModelParams()):
+        self.groups = {"gains": gains, "rbf": rbf, "trigger": trigger, "los_pid": los_pid, "actuators": actuators,
+                       "vehicle": vehicle}
         self.writes = 0
         self.refused = 0
 

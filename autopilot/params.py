@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 from typing import Any, Iterator
 
 __all__ = [
-    "BacksteppingGains", "RbfParams", "TriggerParams", "LosPidParams", "EstimatorParams",
+    "BacksteppingGains", "RbfParams", "TriggerParams", "LosPidParams", "ActuatorModelParams", "EstimatorParams",
     "VehicleParams", "param_items", "PARAM_CLASSES",
 ]
 
@@ -113,6 +113,10 @@ class BacksteppingGains:
                          "5 the erf saturation is flat to 1e-9, so the clip never changes the applied force")
     dhat_max: float = _p(1e3, "m/s^2 | rad/s^2", 1e-6, 1e9, "upper clamp of the adaptive bounds dhat_u, "
                          "dhat_r (numerical guard only)")
+    k_xi_u: float = _p(2.0, "1/s", 1e-3, 100.0, "-aw variants: decay rate of the surge auxiliary state xi_u "
+                       "(xi' = -k_xi xi + (tau_hat - phi)/m, docs/paper-mapping.md)", lo_open=True)
+    k_xi_r: float = _p(2.0, "1/s", 1e-3, 100.0, "-aw variants: decay rate of the yaw auxiliary state xi_r",
+                       lo_open=True)
 
     def __post_init__(self):
         _validate(self)
@@ -262,7 +266,40 @@ class EstimatorParams:
         _validate(self)
 
 
-PARAM_CLASSES = (BacksteppingGains, RbfParams, TriggerParams, LosPidParams)
+@dataclass(frozen=True)
+class ActuatorModelParams:
+    """What the autopilot believes its actuators do to a held command (the -aw variants'
+    model, autopilot.actuator_model): per channel (``_u`` surge force, ``_r`` yaw moment)
+    the ESC's full-scale clip, deadband and command step, then a first-order lag and a rate
+    limit (each slower astern), then the erf saturation at the scenario's bounds. Written
+    from the thrusters' datasheet (a scenario's ``[autopilot.actuators]``), never read from
+    the plant; defaults: instant actuators, the erf saturation only. ``time_scale`` and
+    ``rate_scale`` multiply every believed time constant and rate (a mismatch study)."""
+
+    tc_u: float = _p(0.0, "s", 0.0, 10.0, "surge: lag time constant ahead (0: none)")
+    tc_rev_u: float = _p(0.0, "s", 0.0, 10.0, "surge: lag time constant astern (0: none)")
+    rate_u: float = _p(0.0, "N/s", 0.0, 1e6, "surge: rate limit ahead (0: none)")
+    rate_rev_u: float = _p(0.0, "N/s", 0.0, 1e6, "surge: rate limit astern (0: none)")
+    deadband_u: float = _p(0.0, "N", 0.0, 1e4, "surge: |command| below this gives no thrust")
+    step_u: float = _p(0.0, "N", 0.0, 1e4, "surge: command quantisation step (0: none)")
+    tc_r: float = _p(0.0, "s", 0.0, 10.0, "yaw: lag time constant (0: none)")
+    tc_rev_r: float = _p(0.0, "s", 0.0, 10.0, "yaw: lag time constant while the output is negative (0: none)")
+    rate_r: float = _p(0.0, "N m/s", 0.0, 1e6, "yaw: rate limit (0: none)")
+    rate_rev_r: float = _p(0.0, "N m/s", 0.0, 1e6, "yaw: rate limit while the output is negative (0: none)")
+    deadband_r: float = _p(0.0, "N m", 0.0, 1e4, "yaw: |command| below this gives no moment")
+    step_r: float = _p(0.0, "N m", 0.0, 1e4, "yaw: command quantisation step (0: none)")
+    full_scale: float = _p(2.0, "1", 0.0, 100.0, "commands clipped to this times the bounds (the ESC's "
+                           "pulse-width range; 0: no clip)")
+    time_scale: float = _p(1.0, "1", 0.0, 100.0, "every believed time constant times this (mismatch studies)",
+                           lo_open=True)
+    rate_scale: float = _p(1.0, "1", 0.0, 100.0, "every believed rate limit times this (mismatch studies)",
+                           lo_open=True)
+
+    def __post_init__(self):
+        _validate(self)
+
+
+PARAM_CLASSES = (BacksteppingGains, RbfParams, TriggerParams, LosPidParams, ActuatorModelParams)
 
 
 @dataclass(frozen=True)

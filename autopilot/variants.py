@@ -28,25 +28,38 @@ variant            control law                                          trigger
 ``los-pid``        LOS guidance + surge/heading PID (``los_pid``)       dynamic
 ``noise-aware``    as ``paper``                                         dynamic, threshold
                                                                         + 3 sigma of noise
+``paper-aw``       as ``paper``, plus the anti-windup auxiliary system  dynamic
+                   on the autopilot's actuator model
+``noise-aware-aw`` as ``paper-aw``                                      as ``noise-aware``
 =================  ===================================================  =================
 
 ``noise-aware`` is the noise-robust variant (docs/noise-study.md): the paper's dynamic
 trigger with its absolute term raised by three standard deviations of the noise measured
 on omega (``trigger.NoiseAwareTrigger``); ``paper`` keeps the paper's trigger as it is.
+
+The ``-aw`` variants carry the autopilot's model of its actuators (``actuator_model``,
+from ``ActuatorModelParams``) and drive the auxiliary system xi with the force it predicts;
+the law works on ``z = e - xi`` (``backstepping``, docs/paper-mapping.md "Anti-windup").
 """
 from __future__ import annotations
 
 from typing import Any, Callable, Mapping, Sequence
 
+from autopilot.actuator_model import ActuatorModel
 from autopilot.backstepping import BacksteppingController
 from autopilot.los_pid import LosPid
-from autopilot.params import BacksteppingGains, LosPidParams, RbfParams, TriggerParams
+from autopilot.params import ActuatorModelParams, BacksteppingGains, LosPidParams, RbfParams, TriggerParams
 from autopilot.reference import reference_from
 from autopilot.trigger import make_trigger_pair, retune_trigger_pair
 
 __all__ = ["Autopilot", "make_autopilot", "VARIANTS"]
 
-VARIANTS = ("paper", "no-sat-comp", "periodic", "static-trigger", "los-pid", "noise-aware")
+VARIANTS = ("paper", "no-sat-comp", "periodic", "static-trigger", "los-pid", "noise-aware", "paper-aw",
+            "noise-aware-aw")
+ANTI_WINDUP = ("paper-aw", "noise-aware-aw")
+# the trigger of each variant; the rest use the paper's dynamic trigger
+TRIGGER_KIND = {"periodic": "periodic", "static-trigger": "static", "noise-aware": "noise-aware",
+                "noise-aware-aw": "noise-aware"}
 
 
 class Autopilot:
@@ -99,11 +112,17 @@ class Autopilot:
         return None
 
     def retune(self, gains: BacksteppingGains, rbf: RbfParams | None, trigger: TriggerParams,
-               los_pid: LosPidParams) -> None:
-        """New parameters from the next ``step`` on (``rbf`` not None: rebuild the networks)."""
+               los_pid: LosPidParams, actuators: ActuatorModelParams | None = None) -> None:
+        """New parameters from the next ``step`` on (``rbf`` not None: rebuild the networks;
+        ``actuators``: the -aw variants' new actuator model, keeping its believed outputs)."""
         if isinstance(self.controller, LosPid):
             self.controller.retune(los_pid)
         else:
+            old = self.controller.actuator_model
+            if actuators is not None and old is not None:
+                new = ActuatorModel(actuators, self.controller.bounds_u, self.controller.bounds_r)
+                new.surge.f, new.yaw.f = old.surge.f, old.yaw.f
+                self.controller.actuator_model = new
             self.controller.retune(gains, rbf)
         retune_trigger_pair(self.trigger_u, self.trigger_r, trigger)
 
@@ -129,16 +148,19 @@ def _reference(reference: Callable | Mapping[str, Any]):
 def make_autopilot(variant: str, reference: Callable | Mapping[str, Any], gains: BacksteppingGains | None = None,
                    rbf: RbfParams | None = None, trigger: TriggerParams | None = None,
                    los_pid: LosPidParams | None = None, bounds_u=(-100.0, 200.0),
-                   bounds_r=(-10.0, 20.0)) -> Autopilot:
-    """A fresh Autopilot of ``variant`` (one of ``VARIANTS``) for one run."""
+                   bounds_r=(-10.0, 20.0), actuators: ActuatorModelParams | None = None) -> Autopilot:
+    """A fresh Autopilot of ``variant`` (one of ``VARIANTS``) for one run; ``actuators`` is the
+    actuator model of the -aw variants (default: instant actuators, the erf saturation only)."""
     ref = _reference(reference)
     if variant not in VARIANTS:
         raise ValueError(f"unknown variant {variant!r}; expected one of {', '.join(VARIANTS)}")
     if variant == "los-pid":
         ctrl = LosPid(los_pid, ref, bounds_u, bounds_r)
+    elif variant in ANTI_WINDUP:
+        ctrl = BacksteppingController(gains, rbf, ref, saturation_aware=True, bounds_u=bounds_u,
+                                      bounds_r=bounds_r, actuator_model=ActuatorModel(actuators, bounds_u, bounds_r))
     else:
         ctrl = BacksteppingController(gains, rbf, ref, saturation_aware=(variant != "no-sat-comp"),
                                       bounds_u=bounds_u, bounds_r=bounds_r)
-    kind = {"periodic": "periodic", "static-trigger": "static", "noise-aware": "noise-aware"}.get(variant, "dynamic")
-    tu, tr = make_trigger_pair(kind, trigger)
+    tu, tr = make_trigger_pair(TRIGGER_KIND.get(variant, "dynamic"), trigger)
     return Autopilot(ctrl, tu, tr, variant)

@@ -162,6 +162,7 @@ def _save(result: RunResult, out: Path) -> dict:
 
 def cmd_run(args) -> int:
     sc = scenario_of(args)
+    args.controller = args.controller or sc.controller  # the scenario's choice unless the command line names one
     if not 1 <= args.vessels <= MAX_VESSELS:
         raise ConfigError("command line", "--vessels", f"{args.vessels}: expected 1..{MAX_VESSELS} "
                           "(one MAVLink system id each)")
@@ -363,7 +364,8 @@ def parser() -> argparse.ArgumentParser:
 
     r = sub.add_parser("run", help="run one scenario end to end")
     common(r, "paper")
-    r.add_argument("--controller", choices=VARIANTS, default="paper", help="controller variant (docs/paper-mapping.md)")
+    r.add_argument("--controller", choices=VARIANTS, default=None,
+                   help="controller variant (docs/paper-mapping.md; default: the scenario's scenario.controller)")
     from bridge.link.faultproxy import add_fault_options
     add_fault_options(r, defaults=False, prefix="link fault: ", seed_flag="fault-seed")
     r.add_argument("--link", choices=("udp", "tcp", "serial"), default="udp",

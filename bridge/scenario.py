@@ -15,8 +15,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from autopilot.params import BacksteppingGains, EstimatorParams, LosPidParams, RbfParams, TriggerParams
+from autopilot.params import (ActuatorModelParams, BacksteppingGains, EstimatorParams, LosPidParams, RbfParams,
+                              TriggerParams)
 from autopilot.reference import REFERENCES
+from autopilot.variants import VARIANTS
 from bridge.config import ConfigError, Field, build, check_value, load_toml, read_table
 from bridge.link.wire import TELEMETRY_LIMITS
 from plant_sim.coefficients import COEFFICIENT_SETS, Coefficients
@@ -69,6 +71,8 @@ class Scenario:
     sensors: dict[str, Any] = field(default_factory=lambda: {"mode": "truth"})  # [sensors], plain data
     thrusters: tuple[ThrusterParams, ThrusterParams] | None = None  # (surge, yaw) or None: instant
     estimator: EstimatorParams = field(default_factory=EstimatorParams)
+    controller: str = "paper"  # the variant `msv-hil run` flies by default
+    actuator_model: ActuatorModelParams = field(default_factory=ActuatorModelParams)  # the -aw variants' belief
 
     @property
     def sensing(self) -> bool:
@@ -138,6 +142,8 @@ _SCENARIO = [
           doc="physics (RK4) step; at least 10 ticks of the wire's microsecond clock"),
     Field("sensor_every", int, 1, min=1, max=1000, doc="telemetry and control every this many physics steps"),
     Field("settle_time", float, 60.0, min=0.0, unit="s", doc="metrics are taken over t >= settle_time"),
+    Field("controller", str, "paper", choices=VARIANTS,
+          doc="the variant `msv-hil run` flies unless --controller names one"),
 ]
 _PLANT = [
     Field("model", str, "fossen", choices=("fossen", "paper-eq7"), doc="full 3-DOF Fossen model or the paper's eq. (7)"),
@@ -269,7 +275,15 @@ def _reference(table: Any, file) -> dict[str, Any]:
 
 
 _SECTIONS = {"scenario", "plant", "actuators", "disturbance", "reference", "controller", "rbf",
-             "trigger", "los_pid", "link", "sensors", "thrusters", "estimator"}
+             "trigger", "los_pid", "link", "sensors", "thrusters", "estimator", "autopilot"}
+
+
+def _autopilot(doc: Any, file) -> ActuatorModelParams:
+    """`[autopilot]`: what the autopilot believes of the boat, today only `[autopilot.actuators]`."""
+    head, subs = _subtables(doc, file, "autopilot", ("actuators",))
+    if head:
+        raise ConfigError(file, f"autopilot.{next(iter(head))}", "unknown key; allowed tables: actuators")
+    return build(ActuatorModelParams, subs.get("actuators"), file, "autopilot.actuators")
 
 
 def _subtables(doc: Any, file, section: str, names: tuple[str, ...]) -> tuple[dict, dict[str, Any]]:
@@ -392,6 +406,8 @@ def from_document(doc: dict[str, Any], file: str) -> Scenario:
         sensors=_sensors(doc.get("sensors", {}), file, head["dt"] * head["sensor_every"]),
         thrusters=_thrusters(doc["thrusters"], file) if "thrusters" in doc else None,
         estimator=build(EstimatorParams, doc.get("estimator"), file, "estimator"),
+        actuator_model=_autopilot(doc.get("autopilot", {}), file),
+        controller=head["controller"],
     )
     _check_sampling(sc, file, "scenario.duration")
     sc.check_settling(file, "scenario.settle_time")
@@ -407,7 +423,8 @@ def schema() -> list[tuple[str, list[Field]]]:
             ("trigger", fields_of(TriggerParams)), ("los_pid", fields_of(LosPidParams)),
             ("link", fields_of(LinkParams)), ("sensors", _SENSORS), ("sensors.gnss", _GNSS),
             ("sensors.heading", _HEADING), ("sensors.imu", _IMU), ("thrusters.surge", _THRUSTER),
-            ("thrusters.yaw", _THRUSTER), ("estimator", fields_of(EstimatorParams))]
+            ("thrusters.yaw", _THRUSTER), ("estimator", fields_of(EstimatorParams)),
+            ("autopilot.actuators", fields_of(ActuatorModelParams))]
 
 
 def _default(f: Field) -> str:
