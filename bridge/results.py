@@ -17,9 +17,11 @@ from pathlib import Path
 import numpy as np
 
 from autopilot.reference import reference_from
+from bridge.link.wire import TELEMETRY_LIMITS
 from bridge.scenario import Scenario
 
 SATURATED_SHARE = 0.9  # a channel is saturated when |tau| >= 0.9 |tau_M| on its side
+_LIMITS = np.array(TELEMETRY_LIMITS)[:, None]
 
 
 @dataclass
@@ -55,6 +57,22 @@ def position_error(result: RunResult) -> np.ndarray:
     s = result.states
     xy_r = np.array([reference(t)[:2] for t in s["t"]])
     return np.hypot(s["x"] - xy_r[:, 0], s["y"] - xy_r[:, 1])
+
+
+def outside_telemetry_limits(state) -> np.ndarray:
+    """Per entry of the six columns ``(x, y, psi, u, v, r)`` (samples of one run, or boats of a
+    batch): True where one is not finite or beyond what the telemetry carries (TELEMETRY_LIMITS)."""
+    return ~np.all(np.abs(np.stack(state)) <= _LIMITS, axis=0)
+
+
+def diverged(result: RunResult) -> bool:
+    """The boat left what the telemetry carries (a single run's telemetry would be refused) or
+    its tracking error stopped being finite: its metrics mean only "lost"."""
+    s = result.states
+    psi = np.angle(np.exp(1j * s["psi"]))  # the heading as its quaternion carries it
+    err = position_error(result)
+    return bool(outside_telemetry_limits((s["x"], s["y"], psi, s["u"], s["v"], s["r"])).any()
+                or not np.isfinite(err[-1:]).all())
 
 
 def _inter_event(t: np.ndarray, fired: np.ndarray) -> np.ndarray:

@@ -18,11 +18,11 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from bridge.campaign.control import BatchAutopilot
+from bridge.campaign.control import BATCH_VARIANTS, BatchAutopilot
 from bridge.campaign.plant import BatchPlant
 from bridge.campaign.reference import BatchReference
-from bridge.link.wire import TELEMETRY_LIMITS, phi_scale, usec
-from bridge.results import SATURATED_SHARE
+from bridge.link.wire import phi_scale, usec
+from bridge.results import SATURATED_SHARE, outside_telemetry_limits
 from bridge.scenario import Scenario
 
 _F32 = np.float32
@@ -35,12 +35,19 @@ def check_uniform(scenarios: Sequence[Scenario]) -> None:
         values = {getattr(s, name) for s in scenarios}
         if len(values) > 1:
             raise ValueError(f"scenario.{name}: one value per batch, got {sorted(map(str, values))}")
+
+
+def refusal(scenarios: Sequence[Scenario], variant: str) -> str | None:
+    """Why the batch engine cannot fly these boats under ``variant`` (a campaign flies them with
+    the single-run core, bridge.campaign.single), or None when it can."""
+    if variant not in BATCH_VARIANTS:
+        return f"{variant} has no batch form"
     for s in scenarios:
         if s.sensing or s.thrusters is not None:
-            raise ValueError("the batch engine flies ground truth and instant thrusters: a scenario with "
-                             "[sensors] or [thrusters] (e.g. cs2-hil) cannot be a campaign's yet")
+            return "the batch engine flies ground truth and instant thrusters, not [sensors] or [thrusters]"
         if s.gains.dt_max < s.sensor_period:
-            raise ValueError(f"controller.dt_max ({s.gains.dt_max:g} s) below the sample period")
+            return f"controller.dt_max ({s.gains.dt_max:g} s) is below the sample period"
+    return None
 
 
 def _wire(a: np.ndarray) -> np.ndarray:
@@ -75,6 +82,9 @@ def simulate(scenarios: Sequence[Scenario], variant: str,
     """Run every scenario under ``variant``; per-boat metrics (the keys of metrics.json).
     More than GROUP boats run as consecutive groups of at most GROUP."""
     check_uniform(scenarios)
+    why = refusal(scenarios, variant)
+    if why is not None:
+        raise ValueError(why)
     parts = []
     starts = range(0, len(scenarios), GROUP)
     for j, i in enumerate(starts):
@@ -100,8 +110,6 @@ def _simulate(scenarios: Sequence[Scenario], variant: str, progress: Callable[[f
     ref = BatchReference([s.reference for s in scenarios])
     scale_u = np.array([phi_scale(s.bounds_u) for s in scenarios])
     scale_r = np.array([phi_scale(s.bounds_r) for s in scenarios])
-    l_pos, _, l_psi, l_vel, _, l_rate = TELEMETRY_LIMITS
-    limits = np.array([l_pos, l_pos, l_psi, l_vel, l_vel, l_rate])
     samples, every, settle = sc0.samples, sc0.sensor_every, sc0.settle_time - 1e-9
     ev_u, ev_r = _Events(n), _Events(n)
     sum_e2 = np.zeros(n)
@@ -141,8 +149,7 @@ def _simulate(scenarios: Sequence[Scenario], variant: str, progress: Callable[[f
             q0 = _wire(np.cos(half))
             q3 = _wire(np.sin(half))
             meas = (_wire(x), _wire(y), 2.0 * np.arctan2(q3, q0), _wire(u), _wire(v), _wire(r))
-            bad = ~np.all(np.abs(np.stack(meas)) <= limits[:, None], axis=0)
-            diverged |= bad
+            diverged |= outside_telemetry_limits(meas)
             fu, fr = ap.step(tt, meas, ref(tt) if tt != t else ref_t)  # the controller runs on the wire's clock
             if after:
                 pe = ap.controller.psi_e

@@ -21,27 +21,30 @@ from pathlib import Path
 import numpy as np
 
 from bridge import scenario as scenarios
-from bridge.campaign import spec as specs
+from bridge.campaign import single, spec as specs
 from bridge.campaign.engine import simulate
 from bridge.config import ConfigError
 
 LOST_FINAL_ERROR_M = 1.0  # a run that ends farther than this from its reference lost the track
 
 
-def run_chunk(base: dict, draws: list[dict], first: int, controller: str, name: str, file: str) -> dict:
-    """One task: the runs ``first .. first + len(draws)`` under ``controller``; returns the rows
-    (column name -> list), one per run: the inputs drawn and every metric."""
+def run_chunk(base: dict, draws: list[dict], first: int, controller: str, name: str, file: str,
+              path: str = "batch") -> dict:
+    """One task: the runs ``first .. first + len(draws)`` under ``controller``, on ``path``
+    ("batch": the batch engine; "single": the single-run core); returns the rows (column name
+    -> list), one per run: the inputs drawn and every metric."""
     scs = [scenarios.from_document(specs.apply(base, d, f"{name}-run{first + i:05d}"), f"{file} (run {first + i})")
            for i, d in enumerate(draws)]
-    m = simulate(scs, controller)
-    rows: dict[str, list] = {"run": list(range(first, first + len(draws))), "controller": [controller] * len(draws)}
+    m = (simulate if path == "batch" else single.simulate)(scs, controller)
+    rows: dict[str, list] = {"run": list(range(first, first + len(draws))), "controller": [controller] * len(draws),
+                             "path": [path] * len(draws)}
     inputs = [specs.flatten(d) for d in draws]
     for key in sorted({k for x in inputs for k in x}):
         rows["in." + key] = [x.get(key) for x in inputs]
     for key, col in m.items():
-        rows[key] = col.tolist()
-    final = np.asarray(m["final_position_error_m"])
-    rows["lost_track"] = (m["diverged"] | ~(final <= LOST_FINAL_ERROR_M)).tolist()
+        rows[key] = col.tolist() if isinstance(col, np.ndarray) else list(col)
+    rows["lost_track"] = [bool(d) or not (f is not None and f <= LOST_FINAL_ERROR_M)
+                          for d, f in zip(rows["diverged"], rows["final_position_error_m"])]
     rows["coefficients"] = [s.coefficients.name for s in scs]
     rows["reference_kind"] = [s.reference["kind"] for s in scs]
     return rows
@@ -101,7 +104,7 @@ def prepare(camp: specs.Campaign, out: Path, resume: bool) -> list[tuple]:
     (out / "chunks").mkdir(exist_ok=True)
     meta = out / "campaign.json"
     info = {"name": camp.name, "file": camp.file, "fingerprint": camp.fingerprint(), "runs": camp.runs,
-            "controllers": list(camp.controllers), "chunk_runs": camp.chunk_runs}
+            "controllers": list(camp.controllers), "paths": camp.paths, "chunk_runs": camp.chunk_sizes}
     if meta.exists():
         old = json.loads(meta.read_text())
         if not resume:
@@ -139,7 +142,7 @@ def run(camp: specs.Campaign, out: Path, workers: int = 2, scheduler: str | None
         client, cluster = client_for(workers, scheduler)
         try:
             futures = {client.submit(run_chunk, camp.base, list(camp.draws[a:b]), a, ctrl, camp.name, camp.file,
-                                     key=f"{camp.fingerprint()}-{cid}", pure=False): (cid, a, b)
+                                     camp.paths[ctrl], key=f"{camp.fingerprint()}-{cid}", pure=False): (cid, a, b)
                        for cid, ctrl, a, b in todo}
             for fut in as_completed(futures):
                 cid, a, b = futures[fut]

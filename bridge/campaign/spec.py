@@ -3,10 +3,11 @@
     [campaign]
     name = "robustness"
     scenario = "paper"                  # packaged name, or a path relative to this file
-    controllers = ["paper", "los-pid"]  # bridge.campaign.control.BATCH_VARIANTS
+    controllers = ["paper", "los-pid"]  # any of autopilot.variants.VARIANTS
     runs = 2000                         # draws; each draw runs under every controller
     seed = 1
-    chunk_runs = 200                    # runs per task (optional; default: about 4e6 boat-steps)
+    chunk_runs = 200                    # runs per task (optional; default: about 4e6 boat-steps on
+                                        #   the batch engine, 5e4 on the single-run core)
 
     [set]                               # the same value in every run (dotted scenario keys)
     "scenario.duration" = 120.0
@@ -15,13 +16,22 @@
     uniform = [0.7, 1.3]                #   uniform = [lo, hi], normal = [mean, std],
     relative = true                     #   integers = [lo, hi] (inclusive), choice = [...],
                                         #   grid = [...]; relative = true multiplies the base value
+    also = ["plant.overrides.I_z"]      # optional: keys that take the same draw (relative: the
+                                        #   same factor, each on its own base value)
 
 Keys are a scenario's dotted keys (``plant.initial_state[1]``, ``disturbance.sinusoid[0].amplitude``,
 ``reference`` for a whole table, ``reference.speed``), plus ``disturbance.scale``, a factor on
-every disturbance amplitude. Random keys are drawn independently per run from
+every disturbance amplitude. A relative key the base file does not set is taken from the
+parsed scenario (e.g. ``thrusters.yaw.time_constant_reverse``, which defaults to the ahead
+value) or the schema's default. Random keys are drawn independently per run from
 ``numpy.random.default_rng(seed)`` in sorted key order; grid keys form a Cartesian product
 that run i walks as i mod (grid size). Every run's scenario is validated as a scenario file
 is: a mistake names the campaign file, the key (and the run) and stops before anything runs.
+
+Each controller's runs take one of two paths (`paths`): the batch engine
+(bridge.campaign.engine, many boats at once) when the controller has a batch form and no run
+has [sensors] or [thrusters]; otherwise the single-run core (bridge.campaign.single: the
+nodes of `msv-hil run --transport inprocess`, one run after another).
 """
 from __future__ import annotations
 
@@ -37,7 +47,7 @@ from typing import Any
 
 import numpy as np
 
-from bridge.campaign.control import BATCH_VARIANTS as VARIANTS
+from autopilot import variants
 from bridge import scenario as scenarios
 from bridge.config import ConfigError, Field, load_toml, read_table
 
@@ -52,10 +62,11 @@ _CAMPAIGN = [
     Field("scenario", str, doc="base scenario: packaged name or TOML path (relative to the campaign file)"),
     Field("runs", int, min=1, max=10_000_000, doc="number of draws (each runs under every controller)"),
     Field("seed", int, 0, min=0, max=2**63 - 1, doc="seed of the draws"),
-    Field("chunk_runs", int, 0, min=0, max=1_000_000, doc="runs per task; 0 = about 4e6 boat-steps per task"),
+    Field("chunk_runs", int, 0, min=0, max=1_000_000, doc="runs per task; 0 = about 4e6 boat-steps per batch task, "
+          "5e4 per single-run task"),
 ]
 _STEP = re.compile(r"([A-Za-z_][A-Za-z0-9_]*)(?:\[(\d+)\])?$")
-CHUNK_BOAT_STEPS = 4e6  # a few seconds of one worker
+CHUNK_BOAT_STEPS = {"batch": 4e6, "single": 5e4}  # a few seconds of one worker
 
 
 @dataclass(frozen=True)
@@ -71,6 +82,8 @@ class Campaign:
     chunk_runs: int
     vary: dict  # key -> distribution table
     draws: tuple  # per run: {key: value}
+    paths: dict  # controller -> "batch" or "single" (see the module's docstring)
+    chunk_sizes: dict  # controller -> runs per task
 
     def document(self, run: int) -> dict:
         """The scenario document of draw ``run``."""
@@ -81,11 +94,11 @@ class Campaign:
 
     def chunks(self) -> list[tuple[str, str, int, int]]:
         """(chunk id, controller, first run, end run) of every task."""
-        return [(f"{c}-{i:07d}", c, i, min(i + self.chunk_runs, self.runs))
-                for c in self.controllers for i in range(0, self.runs, self.chunk_runs)]
+        return [(f"{c}-{i:07d}", c, i, min(i + self.chunk_sizes[c], self.runs))
+                for c in self.controllers for i in range(0, self.runs, self.chunk_sizes[c])]
 
     def fingerprint(self) -> str:
-        blob = json.dumps([self.base, self.controllers, self.runs, self.seed, self.chunk_runs, self.vary],
+        blob = json.dumps([self.base, self.controllers, self.runs, self.seed, self.chunk_sizes, self.vary],
                           sort_keys=True, default=str)
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
@@ -155,31 +168,60 @@ def apply(base: dict, values: dict, name: str | None = None) -> dict:
     return doc
 
 
+def _parsed_value(base_sc, key: str):
+    """``key``'s value in the parsed scenario (defaults filled in), or None."""
+    section, _, name = key.partition(".")
+    holder = {"controller": base_sc.gains, "trigger": base_sc.trigger, "rbf": base_sc.rbf,
+              "los_pid": base_sc.los_pid, "estimator": base_sc.estimator}.get(section)
+    if section == "plant" and name.startswith("overrides."):
+        holder, name = base_sc.coefficients, name.removeprefix("overrides.")
+    if section == "thrusters" and base_sc.thrusters is not None:
+        channel, _, name = name.partition(".")
+        holder = dict(zip(("surge", "yaw"), base_sc.thrusters)).get(channel)
+    if section == "sensors":
+        table, _, sub = name.partition(".")
+        values = base_sc.sensors.get(table) if sub else base_sc.sensors
+        return values.get(sub or name) if isinstance(values, dict) else None
+    return getattr(holder, name, None) if holder is not None else None
+
+
+def _schema_default(key: str):
+    section, _, name = key.rpartition(".")
+    for table, fields in scenarios.schema():
+        if table == section:
+            return next((f.default for f in fields if f.name == name), None)
+    return None
+
+
 def _base_value(base_sc, base_doc: dict, key: str, file, where: str) -> float:
     """The base scenario's value of ``key`` (its default when the file does not set it)."""
     if key == SCALE_KEY:
         return 1.0
     value = _get(base_doc, key)
     if value is None:
-        section, _, name = key.partition(".")
-        holder = {"controller": base_sc.gains, "trigger": base_sc.trigger, "rbf": base_sc.rbf,
-                  "los_pid": base_sc.los_pid}.get(section)
-        if section == "plant" and name.startswith("overrides."):
-            holder, name = base_sc.coefficients, name.removeprefix("overrides.")
-        value = getattr(holder, name, None) if holder is not None else None
+        value = _parsed_value(base_sc, key)
+    if value is None:
+        value = _schema_default(key)
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise ConfigError(file, where, f"relative = true needs a numeric base value of {key}, got {value!r}")
     return float(value)
 
 
-def _distribution(key: str, table: Any, file) -> tuple[str, Any, bool]:
+def _distribution(key: str, table: Any, file) -> tuple[str, Any, bool, list[str]]:
     where = f"vary.{key}"
     if not isinstance(table, dict):
         raise ConfigError(file, where, "expected a table with one of " + ", ".join(DISTRIBUTIONS))
-    unknown = set(table) - set(DISTRIBUTIONS) - {"relative"}
+    unknown = set(table) - set(DISTRIBUTIONS) - {"relative", "also"}
     if unknown:
         raise ConfigError(file, f"{where}.{sorted(unknown)[0]}",
-                          f"unknown key; allowed: {', '.join(DISTRIBUTIONS)}, relative")
+                          f"unknown key; allowed: {', '.join(DISTRIBUTIONS)}, relative, also")
+    also = table.get("also", [])
+    if not isinstance(also, list) or not all(isinstance(k, str) for k in also):
+        raise ConfigError(file, f"{where}.also", f"expected a list of dotted scenario keys, got {also!r}")
+    for other in also:
+        _path(other, file, f"{where}.also")
+        if other in FIXED or other == SCALE_KEY or other == key:
+            raise ConfigError(file, f"{where}.also", f"{other!r} cannot take {key}'s draw")
     kinds = [k for k in DISTRIBUTIONS if k in table]
     if len(kinds) != 1:
         raise ConfigError(file, where, f"expected exactly one of {', '.join(DISTRIBUTIONS)}, got {kinds or 'none'}")
@@ -202,15 +244,15 @@ def _distribution(key: str, table: Any, file) -> tuple[str, Any, bool]:
     if relative and (kind in ("integers",) or not all(isinstance(a, (int, float)) and not isinstance(a, bool)
                                                       for a in arg)):
         raise ConfigError(file, f"{where}.relative", f"needs numbers (uniform, normal, choice or grid), not {kind}")
-    return kind, arg, relative
+    return kind, arg, relative, also
 
 
 def _draw(vary: dict, runs: int, seed: int) -> list[dict]:
     rng = np.random.default_rng(seed)
     columns: dict[str, list] = {}
-    grid_keys = sorted(k for k, (kind, _, _) in vary.items() if kind == "grid")
+    grid_keys = sorted(k for k, table in vary.items() if table[0] == "grid")
     for key in sorted(vary):
-        kind, arg, _ = vary[key]
+        kind, arg = vary[key][:2]
         if kind == "uniform":
             columns[key] = [float(x) for x in rng.uniform(arg[0], arg[1], runs)]
         elif kind == "normal":
@@ -235,13 +277,14 @@ def load(path: str | Path) -> Campaign:
             raise ConfigError(file, section, "unknown section; allowed: campaign, set, vary")
     table = doc.get("campaign", {})
     if not isinstance(table, dict) or "controllers" not in table:
-        raise ConfigError(file, "campaign.controllers", f"missing value: expected a list of {', '.join(VARIANTS)}")
+        raise ConfigError(file, "campaign.controllers",
+                          f"missing value: expected a list of {', '.join(variants.VARIANTS)}")
     controllers = table["controllers"]
     head = read_table({k: v for k, v in table.items() if k != "controllers"}, _CAMPAIGN, file, "campaign")
-    if (not isinstance(controllers, list) or not controllers or any(c not in VARIANTS for c in controllers)
-            or len(set(controllers)) != len(controllers)):
-        raise ConfigError(file, "campaign.controllers", f"expected distinct names from {', '.join(VARIANTS)}, "
-                          f"got {controllers!r}")
+    if (not isinstance(controllers, list) or not controllers
+            or any(c not in variants.VARIANTS for c in controllers) or len(set(controllers)) != len(controllers)):
+        raise ConfigError(file, "campaign.controllers", f"expected distinct names from "
+                          f"{', '.join(variants.VARIANTS)}, got {controllers!r}")
     ref = head["scenario"]
     base_path = path.parent / ref if (ref.endswith(".toml") and not Path(ref).is_absolute()) else ref
     try:
@@ -274,23 +317,42 @@ def load(path: str | Path) -> Campaign:
             raise ConfigError(file, f"vary.{key}", "cannot vary within a campaign (one time grid, model and "
                               "network per batch); set it in [set] or the base scenario")
         vary[key] = _distribution(key, table, file)
+    linked = [(key, other) for key, table in vary.items() for other in table[3]]
+    for key, other in linked:
+        if other in vary or sum(o == other for _, o in linked) > 1:
+            raise ConfigError(file, f"vary.{key}.also", f"{other!r} is drawn by another [vary] table")
     draws = _draw(vary, head["runs"], head["seed"])
-    for key, (kind, arg, relative) in vary.items():
+    for key, (kind, arg, relative, also) in vary.items():
+        for other in also:
+            b = _base_value(base_sc, base, other, file, f"vary.{key}.also") if relative else None
+            for d in draws:
+                d[other] = d[key] * b if relative else copy.deepcopy(d[key])
         if relative:
             b = _base_value(base_sc, base, key, file, f"vary.{key}")
             for d in draws:
                 d[key] = d[key] * b
-    chunk = head["chunk_runs"] or max(1, int(CHUNK_BOAT_STEPS // max(1, base_sc.samples * base_sc.sensor_every)))
+    draws = [dict(sorted(d.items())) for d in draws]
     camp = Campaign(name=head["name"], file=file, description=head["description"], base=base,
                     base_file=str(base_path), controllers=tuple(controllers), runs=head["runs"], seed=head["seed"],
-                    chunk_runs=min(chunk, head["runs"]), vary={k: list(v) for k, v in vary.items()},
-                    draws=tuple(draws))
-    validate_runs(camp)
+                    chunk_runs=head["chunk_runs"], vary={k: list(v) for k, v in vary.items()},
+                    draws=tuple(draws), paths={}, chunk_sizes={})
+    built = validate_runs(camp)
+    steps = base_sc.samples * base_sc.sensor_every
+    for c in controllers:
+        camp.paths[c] = path_of(built, c)
+        chunk = head["chunk_runs"] or max(1, int(CHUNK_BOAT_STEPS[camp.paths[c]] // max(1, steps)))
+        camp.chunk_sizes[c] = min(chunk, head["runs"])
     return camp
 
 
-def validate_runs(camp: Campaign) -> None:
-    """Build every run's scenario (as a scenario file is checked) before anything runs."""
+def path_of(built, controller: str) -> str:
+    """"batch" when the batch engine can fly every run under ``controller``, else "single"."""
+    from bridge.campaign.engine import refusal
+    return "batch" if refusal(built, controller) is None else "single"
+
+
+def validate_runs(camp: Campaign) -> list:
+    """Build every run's scenario (as a scenario file is checked) before anything runs; returns them."""
     from bridge.campaign.engine import check_uniform
     built = []
     for i in range(camp.runs):
@@ -304,6 +366,7 @@ def validate_runs(camp: Campaign) -> None:
         check_uniform(built)
     except ValueError as exc:
         raise ConfigError(camp.file, "vary", str(exc)) from None
+    return built
 
 
 def _drawn_text(values: dict) -> str:
