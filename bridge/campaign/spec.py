@@ -13,7 +13,8 @@
     "scenario.duration" = 120.0
 
     [vary."plant.overrides.m"]          # one table per varied key: exactly one of
-    uniform = [0.7, 1.3]                #   uniform = [lo, hi], normal = [mean, std],
+    uniform = [0.7, 1.3]                #   uniform = [lo, hi], log_uniform = [lo, hi] (0 < lo:
+                                        #   uniform in log, e.g. x0.5 to x2), normal = [mean, std],
     relative = true                     #   integers = [lo, hi] (inclusive), choice = [...],
                                         #   grid = [...]; relative = true multiplies the base value
     also = ["plant.overrides.I_z"]      # optional: keys that take the same draw (relative: the
@@ -51,7 +52,7 @@ from autopilot import variants
 from bridge import scenario as scenarios
 from bridge.config import ConfigError, Field, load_toml, read_table
 
-DISTRIBUTIONS = ("uniform", "normal", "integers", "choice", "grid")
+DISTRIBUTIONS = ("uniform", "log_uniform", "normal", "integers", "choice", "grid")
 SCALE_KEY = "disturbance.scale"
 # the batch steps one time grid, one model and one guidance form per chunk
 FIXED = {"scenario.dt", "scenario.sensor_every", "scenario.duration", "scenario.settle_time", "plant.model",
@@ -232,7 +233,7 @@ def _distribution(key: str, table: Any, file) -> tuple[str, Any, bool, list[str]
         raise ConfigError(file, f"{where}.relative", f"expected true or false, got {relative!r}")
     if not isinstance(arg, list) or not arg:
         raise ConfigError(file, f"{where}.{kind}", f"expected a non-empty list, got {arg!r}")
-    if kind in ("uniform", "normal", "integers"):
+    if kind in ("uniform", "log_uniform", "normal", "integers"):
         ok = len(arg) == 2 and all(isinstance(a, (int, float)) and not isinstance(a, bool) and math.isfinite(a)
                                    for a in arg)
         if not ok or (kind == "integers" and not all(isinstance(a, int) for a in arg)):
@@ -241,9 +242,11 @@ def _distribution(key: str, table: Any, file) -> tuple[str, Any, bool, list[str]
         if (kind == "normal" and arg[1] < 0) or (kind != "normal" and arg[1] < arg[0]):
             raise ConfigError(file, f"{where}.{kind}", "expected [lo, hi] with lo <= hi" if kind != "normal"
                               else "expected [mean, std] with std >= 0")
+        if kind == "log_uniform" and not arg[0] > 0:
+            raise ConfigError(file, f"{where}.{kind}", f"expected 0 < lo <= hi, got {arg!r}")
     if relative and (kind in ("integers",) or not all(isinstance(a, (int, float)) and not isinstance(a, bool)
                                                       for a in arg)):
-        raise ConfigError(file, f"{where}.relative", f"needs numbers (uniform, normal, choice or grid), not {kind}")
+        raise ConfigError(file, f"{where}.relative", f"needs numbers (uniform, log_uniform, normal, choice, grid), not {kind}")
     return kind, arg, relative, also
 
 
@@ -255,6 +258,8 @@ def _draw(vary: dict, runs: int, seed: int) -> list[dict]:
         kind, arg = vary[key][:2]
         if kind == "uniform":
             columns[key] = [float(x) for x in rng.uniform(arg[0], arg[1], runs)]
+        elif kind == "log_uniform":
+            columns[key] = [float(x) for x in np.exp(rng.uniform(math.log(arg[0]), math.log(arg[1]), runs))]
         elif kind == "normal":
             columns[key] = [float(x) for x in rng.normal(arg[0], arg[1], runs)]
         elif kind == "integers":
