@@ -63,8 +63,12 @@ def _write(tmp_path, text: str, name: str = "c.toml"):
     (lambda s: s.replace("uniform = [0.7, 1.3]\nrelative = true", "uniform = [-1.3, -0.7]\nrelative = true"),
      "run 0: plant.overrides.m"),
     (lambda s: s.replace("radius = 5.0", "radius = -5.0"), "run"),
-    (lambda s: s.replace('"paper", "los-pid"', '"paper", "noise-aware"'), "campaign.controllers"),  # no batch form
-    (lambda s: s.replace('scenario = "paper"', 'scenario = "cs2-hil"'), "vary"),  # sensors and thrusters
+    (lambda s: s.replace("uniform = [0.0, 2.0]", "log_uniform = [0.0, 2.0]"), "vary.disturbance.scale.log_uniform"),
+    (lambda s: s.replace("relative = true", "relative = true\nalso = \"plant.overrides.I_z\""),
+     "vary.plant.overrides.m.also"),
+    (lambda s: s.replace("relative = true", "relative = true\nalso = [\"disturbance.scale\"]"),
+     "vary.plant.overrides.m.also"),
+    (lambda s: s.replace("relative = true", "relative = true\nalso = [\"scenario.dt\"]"), "vary.plant.overrides.m.also"),
 ])
 def test_bad_campaign_files_name_file_and_key(tmp_path, edit, key):
     path = _write(tmp_path, edit(SMALL.format(duration=2.0)))

@@ -1,5 +1,6 @@
 """The batch engine gives, per boat, what `msv-hil run --transport inprocess` gives for the
-same scenario: equal events and set-points, RMS and every error metric to 1e-9, on sampled
+same scenario (the single-run core's campaign row, bridge.campaign.single): the same columns,
+equal events, set-points and divergence, RMS and every error metric to 1e-9, on sampled
 boats of every controller variant (drawn boats: mass, inertia, coefficients, the controller's
 model, seas with random multisines, currents, initial offsets, every reference kind, both
 guidance forms)."""
@@ -12,11 +13,9 @@ import pytest
 
 from autopilot.reference import REFERENCES, reference_from
 from bridge.campaign.control import BATCH_VARIANTS as VARIANTS
-from bridge import inprocess
-from bridge.campaign import spec
+from bridge.campaign import single, spec
 from bridge.campaign.engine import simulate
 from bridge.campaign.reference import BatchReference
-from bridge.results import metrics
 
 CAMPAIGN = """
 [campaign]
@@ -67,7 +66,7 @@ choice = [{{kind = "circle", radius = 4.0, speed = 0.2, center = [4.0, 0.0]}},
           {{kind = "figure_eight", size = 4.0, period = 90.0}},
           {{kind = "straight_line", heading = 0.5, speed = 0.2}}]
 """
-EXACT = ("events_u", "events_r", "setpoint_messages", "steps", "samples")
+EXACT = ("events_u", "events_r", "setpoint_messages", "steps", "samples", "diverged")
 CLOSE = ("rms_position_error_m", "max_position_error_m", "final_position_error_m", "rms_heading_error_rad",
          "setpoint_share", "min_inter_event_s", "mean_inter_event_s", "max_abs_tau_u_N", "max_abs_tau_r_Nm",
          "saturated_fraction")
@@ -96,15 +95,16 @@ def test_batch_equals_single_runs(campaign, variant):
     scs = [campaign.scenario(i) for i in range(campaign.runs)]
     assert len({s.reference["kind"] for s in scs}) == 4  # every kind of autopilot.reference
     batch = simulate(scs, variant)
+    assert set(batch) == set(single.METRICS)
     assert not batch["diverged"].any()
     sampled = _sampled(scs)
     assert len({scs[i].current for i in sampled}) == 2
     for i in sampled:
-        single = metrics(inprocess.run(scs[i], variant))
+        one = single.row(scs[i], variant)
         for key in EXACT:
-            assert batch[key][i] == single[key], (variant, i, key)
+            assert batch[key][i] == one[key], (variant, i, key)
         for key in CLOSE:
-            a, b = float(batch[key][i]), single[key]
+            a, b = float(batch[key][i]), one[key]
             assert b is not None and math.isfinite(a)
             assert abs(a - b) <= 1e-9, (variant, i, key, a, b)
 

@@ -5,7 +5,7 @@ that re-runs each.
 Definitions (docs/robustness.md):
 
 * RMS: ``rms_position_error_m`` of the run (after the scenario's settle time);
-* holds 1 cm / 5 cm: RMS <= 0.01 m / 0.05 m;
+* holds 1 cm / 2 cm / 5 cm: RMS <= 0.01 m / 0.02 m / 0.05 m;
 * lost the track: the boat ends more than LOST_FINAL_ERROR_M (1 m, about a boat length)
   from its reference, or its telemetry left the wire's limits (``diverged``);
 * set-point share: set-point messages per physics step; saturated fraction: share of
@@ -24,9 +24,18 @@ from bridge.campaign.runner import LOST_FINAL_ERROR_M
 from bridge.campaign.toml_out import dumps
 from bridge.results import cell
 
-SUMMARY_KEYS = ("runs", "rms_median_m", "rms_p95_m", "rms_max_m", "holds_1cm", "holds_5cm", "lost_track",
-                "setpoint_share_median", "saturated_fraction_median")
+HOLDS = (0.01, 0.02, 0.05)  # m: the RMS a run holds to (summary and tables)
+SUMMARY_KEYS = ("runs", "rms_median_m", "rms_p95_m", "rms_max_m", *(f"holds_{100 * h:.0f}cm" for h in HOLDS),
+                "lost_track", "setpoint_share_median", "saturated_fraction_median")
+SHARES = {f"holds_{100 * h:.0f}cm" for h in HOLDS} | {"lost_track", "setpoint_share_median",
+                                                     "saturated_fraction_median"}
+SHOWN_MAX_M = 10.0  # figures draw a run above this, or one whose RMS is not finite, at this value
 WORST_PER_CONTROLLER = 3
+TOP_NUMERIC = 3  # the page breaks the RMS down by this many most influential numeric inputs
+FIGURES = (("rms_cdf.png", "CDF of RMS per controller"),
+           ("rms_by_category.png", "RMS per category (coefficient set, path, GNSS grade) and controller"),
+           ("rms_vs_setpoint_share.png", "RMS against set-point share"),
+           ("rms_over_inputs.png", "RMS over the two most influential numeric inputs"))
 
 
 def _table(table) -> dict[str, np.ndarray]:
@@ -37,18 +46,23 @@ def _num(col) -> np.ndarray:
     return np.array([np.nan if v is None else float(v) for v in col])
 
 
+def _rms(rows: dict, sel) -> np.ndarray:
+    """The RMS of the selected runs, a run that lost its number (not finite) as infinite."""
+    rms = _num(rows["rms_position_error_m"][sel])
+    return np.where(np.isfinite(rms), rms, np.inf)
+
+
 def summary(rows: dict, controllers) -> list[dict]:
     out = []
     for c in controllers:
         sel = rows["controller"] == c
-        rms = _num(rows["rms_position_error_m"][sel])
         lost = rows["lost_track"][sel].astype(bool)
-        finite = np.where(np.isfinite(rms), rms, np.inf)
+        finite = _rms(rows, sel)
         out.append({
             "controller": c, "runs": int(sel.sum()),
             "rms_median_m": float(np.median(finite)), "rms_p95_m": float(np.percentile(finite, 95)),
             "rms_max_m": float(np.max(finite)),
-            "holds_1cm": float(np.mean(finite <= 0.01)), "holds_5cm": float(np.mean(finite <= 0.05)),
+            **{f"holds_{100 * h:.0f}cm": float(np.mean(finite <= h)) for h in HOLDS},
             "lost_track": float(np.mean(lost)),
             "setpoint_share_median": float(np.median(_num(rows["setpoint_share"][sel]))),
             "saturated_fraction_median": float(np.median(_num(rows["saturated_fraction"][sel]))),
@@ -63,7 +77,7 @@ def summary_markdown(table: list[dict]) -> str:
 
 
 def _fmt(key: str, v) -> str:
-    if key in ("holds_1cm", "holds_5cm", "lost_track", "setpoint_share_median", "saturated_fraction_median"):
+    if key in SHARES:
         return f"{100 * v:.1f} %"
     return cell(v if not isinstance(v, float) or np.isfinite(v) else None)
 
@@ -72,12 +86,23 @@ def input_names(rows: dict) -> list[str]:
     return sorted(k for k in rows if k.startswith("in."))
 
 
+def _numeric(col) -> bool:
+    return all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in col if v is not None)
+
+
+def categorical_inputs(rows: dict) -> list[str]:
+    """The drawn inputs that are categories (strings, e.g. a coefficient set, a path's kind, a
+    GNSS grade), not numbers, and take more than one value."""
+    return [k for k in input_names(rows) if not _numeric(rows[k])
+            and len({str(v) for v in rows[k] if v is not None}) > 1]
+
+
 def _as_number(col) -> np.ndarray | None:
     """A numeric input column, or a categorical one as codes; None when constant or empty."""
     vals = [v for v in col if v is not None]
     if not vals:
         return None
-    if all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in vals):
+    if _numeric(vals):
         x = _num(col)
     else:
         cats = sorted({str(v) for v in vals})
@@ -96,9 +121,8 @@ def influence(rows: dict, controller: str, where=True) -> list[tuple[str, float]
     """|Spearman rank correlation| of each input with the RMS of ``controller`` (over the rows
     ``where`` selects), largest first."""
     sel = (rows["controller"] == controller) & where
-    rms = _num(rows["rms_position_error_m"][sel])
-    rms = np.where(np.isfinite(rms), rms, np.nanmax(np.where(np.isfinite(rms), rms, np.nan)) * 10 if
-                   np.isfinite(rms).any() else 1.0)
+    rms = _rms(rows, sel)
+    rms = np.where(np.isfinite(rms), rms, np.max(rms[np.isfinite(rms)]) * 10 if np.isfinite(rms).any() else 1.0)
     out = []
     for name in input_names(rows):
         x = _as_number(rows[name][sel])
@@ -142,7 +166,9 @@ def figures(rows: dict, controllers, out: Path) -> list[Path]:
     ax.legend(fontsize=8, markerscale=3)
     ax.grid(alpha=0.3)
     paths.append(_save(fig, out / "rms_vs_setpoint_share.png"))
-    top = [name for name, _ in influence(rows, controllers[0])[:2]]
+    paths.append(category_figure(rows, controllers, out / "rms_by_category.png"))
+    categories = categorical_inputs(rows)
+    top = [name for name, _ in influence(rows, controllers[0]) if name not in categories][:2]
     if len(top) == 2:
         fig, axes = plt.subplots(1, len(controllers), figsize=(3.2 * len(controllers), 3.4), sharex=True,
                                  sharey=True, squeeze=False)
@@ -156,9 +182,57 @@ def figures(rows: dict, controllers, out: Path) -> list[Path]:
             ax.set_xlabel(top[0].removeprefix("in."), fontsize=8)
         axes[0][0].set_ylabel(top[1].removeprefix("in."), fontsize=8)
         fig.colorbar(sc, ax=axes[0].tolist(), label="log10 RMS (m)")
-        fig.suptitle(f"RMS over the two most influential inputs (for {controllers[0]})", fontsize=10)
+        fig.suptitle(f"RMS over the two most influential numeric inputs (for {controllers[0]})", fontsize=10)
         paths.append(_save(fig, out / "rms_over_inputs.png", tight=False))
     return paths
+
+
+def category_figure(rows: dict, controllers, path: Path) -> Path:
+    """The RMS per category: all runs, then one panel per categorical input (coefficient set,
+    path, GNSS grade, ...); in each category one box per controller (quartiles, whiskers at
+    5 % and 95 %) over its runs drawn as dots; 2 cm and 5 cm marked."""
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Patch
+    panels = [("all runs", None, ["all"])] + [(name.removeprefix("in."), name, sorted({str(v) for v in rows[name]}))
+                                              for name in categorical_inputs(rows)]
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    boxes = sum(len(values) for _, _, values in panels) * len(controllers)
+    fig, axes = plt.subplots(1, len(panels), figsize=(max(6.0, 2.0 + 0.3 * boxes), 4.5), sharey=True, squeeze=False,
+                             gridspec_kw={"width_ratios": [len(values) for _, _, values in panels]})
+    width = 0.8 / len(controllers)
+    jitter = np.random.default_rng(0)
+    for ax, (title, column, values) in zip(axes[0], panels):
+        labels = np.asarray(rows[column]).astype(str) if column is not None else None
+        for j, c in enumerate(controllers):
+            color = colors[j % len(colors)]
+            for i, v in enumerate(values):
+                sel = (rows["controller"] == c) & (True if labels is None else labels == v)
+                if not np.any(sel):
+                    continue
+                y = np.minimum(_rms(rows, sel), SHOWN_MAX_M)
+                x = i - 0.4 + width * (j + 0.5)
+                ax.scatter(x + jitter.uniform(-width / 4, width / 4, len(y)), y, s=4, alpha=0.4, color=color,
+                           linewidths=0)
+                ax.boxplot([y], positions=[x], widths=0.8 * width, whis=(5, 95), showfliers=False,
+                           patch_artist=True, boxprops={"facecolor": color, "alpha": 0.35, "edgecolor": color},
+                           medianprops={"color": color}, whiskerprops={"color": color},
+                           capprops={"color": color})
+        ax.set_xticks(range(len(values)), values, fontsize=8)
+        ax.set_xlim(-0.5, len(values) - 0.5)
+        ax.set_title(title, fontsize=9)
+        ax.set_yscale("log")
+        for h, style in ((0.02, "--"), (0.05, ":")):
+            ax.axhline(h, color="grey", lw=0.8, ls=style)
+        ax.grid(alpha=0.3, axis="y")
+    axes[0][0].set_ylabel("RMS position error after settling (m)")
+    axes[0][0].text(-0.45, 0.02, "2 cm", color="grey", fontsize=7, va="bottom")
+    axes[0][0].text(-0.45, 0.05, "5 cm", color="grey", fontsize=7, va="bottom")
+    fig.suptitle("RMS per category and controller (boxes: quartiles, whiskers 5-95 %, dots: runs)", fontsize=10)
+    fig.legend(handles=[Patch(color=colors[j % len(colors)], alpha=0.6, label=c) for j, c in enumerate(controllers)],
+               loc="upper center", bbox_to_anchor=(0.5, 0.94), fontsize=8, ncol=min(len(controllers), 6),
+               frameon=False)
+    fig.tight_layout(rect=(0, 0, 1, 0.88))
+    return _save(fig, path, tight=False)
 
 
 def _save(fig, path: Path, tight: bool = True) -> Path:
@@ -223,19 +297,20 @@ def _groups(rows: dict, column: str, bins) -> list[tuple[str, np.ndarray]]:
 
 def breakdown(rows: dict, controllers, column: str, bins=None, label: str | None = None, where=True) -> str:
     """Per group of ``column`` (its values, or ``bins``) and controller, over the rows ``where``
-    selects: median RMS, share holding 1 cm and 5 cm, share lost, median set-point share."""
-    head = (f"| {label or column} | controller | runs | median RMS (m) | holds 1 cm | holds 5 cm | lost | "
-            "median set-points |\n|---|---|---|---|---|---|---|---|\n")
+    selects: median and p95 RMS, share holding 1, 2 and 5 cm, share lost, median set-point share."""
+    holds = " | ".join(f"holds {100 * h:.0f} cm" for h in HOLDS)
+    head = (f"| {label or column} | controller | runs | median RMS (m) | p95 RMS (m) | {holds} | lost | "
+            "median set-points |\n|---|---|---|---|---|" + "---|" * len(HOLDS) + "---|---|\n")
     body = []
     for name, sel_g in _groups(rows, column, bins):
         for c in controllers:
             sel = sel_g & (rows["controller"] == c) & where
             if not sel.any():
                 continue
-            rms = _num(rows["rms_position_error_m"][sel])
-            rms = np.where(np.isfinite(rms), rms, np.inf)
+            rms = _rms(rows, sel)
+            shares = " | ".join(f"{100 * np.mean(rms <= h):.0f} %" for h in HOLDS)
             body.append(f"| {name} | {c} | {int(sel.sum())} | {cell(float(np.median(rms)), 3)} | "
-                        f"{100 * np.mean(rms <= 0.01):.0f} % | {100 * np.mean(rms <= 0.05):.0f} % | "
+                        f"{cell(float(np.percentile(rms, 95)), 3)} | {shares} | "
                         f"{100 * np.mean(rows['lost_track'][sel].astype(bool)):.0f} % | "
                         f"{100 * np.median(_num(rows['setpoint_share'][sel])):.1f} % |")
     return head + "\n".join(body) + "\n"
@@ -284,12 +359,22 @@ def page(camp: specs.Campaign, res: dict, figures_rel: str) -> str:
                   breakdown(rows, ctrl, "model.m_u_ratio", bins, "m_u / m11", where=where),
                   f"### By the controller's yaw model{title} (m_r over the boat's m33)", "",
                   breakdown(rows, ctrl, "model.m_r_ratio", bins, "m_r / m33", where=where)]
+        for name in categorical_inputs(rows):
+            if name not in (sets, "in.reference.kind"):
+                lines += [f"### By {name.removeprefix('in.')}{title}", "",
+                          breakdown(rows, ctrl, name, label=name.removeprefix("in."), where=where)]
+        categories = categorical_inputs(rows)
+        for name in [k for k, _ in influence(rows, ctrl[0], where) if k not in categories][:TOP_NUMERIC]:
+            x = _num(rows[name][(rows["controller"] == ctrl[0]) & where])
+            edges = list(np.unique(np.quantile(x, np.linspace(0.0, 1.0, 4))))
+            if len(edges) > 2 and name != "in.disturbance.scale":
+                lines += [f"### By {name.removeprefix('in.')}{title} (thirds of its runs)", "",
+                          breakdown(rows, ctrl, name, edges, name.removeprefix("in."), where=where)]
     for title, where in subsets:
         infl = influence(rows, ctrl[0], where)
         lines += [f"### Inputs by influence on the RMS of `{ctrl[0]}`{title} (|Spearman rank correlation|)", "",
                   "| input | rho |", "|---|---|"] + [f"| `{k.removeprefix('in.')}` | {v:.2f} |" for k, v in infl] + [""]
-    lines += ["### Figures", "", f"![CDF of RMS per controller]({figures_rel}/rms_cdf.png)", "",
-              f"![RMS against set-point share]({figures_rel}/rms_vs_setpoint_share.png)", "",
-              f"![RMS over the two most influential inputs]({figures_rel}/rms_over_inputs.png)", "",
-              "### The worst runs, each re-runnable as a single scenario", "", "```"] + res["commands"] + ["```", ""]
+    drawn = {f.name for f in res["figures"]}
+    lines += ["### Figures", ""] + [f"![{title}]({figures_rel}/{name})\n" for name, title in FIGURES if name in drawn]
+    lines += ["### The worst runs, each re-runnable as a single scenario", "", "```"] + res["commands"] + ["```", ""]
     return "\n".join(lines)

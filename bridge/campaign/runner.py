@@ -25,6 +25,8 @@ from bridge.campaign import single, spec as specs
 from bridge.campaign.engine import simulate
 from bridge.config import ConfigError
 
+PATHS = {"batch": "batch engine (many boats at once)",
+         "single": "single-run core (sensors, thrusters or a variant without batch form; one run at a time)"}
 LOST_FINAL_ERROR_M = 1.0  # a run that ends farther than this from its reference lost the track
 
 
@@ -137,6 +139,10 @@ def run(camp: specs.Campaign, out: Path, workers: int = 2, scheduler: str | None
     steps = camp.scenario(0).samples * camp.scenario(0).sensor_every
     done_runs = camp.runs * len(camp.controllers) - sum(c[3] - c[2] for c in todo)
     progress = CampaignProgress(camp.name, camp.runs * len(camp.controllers), steps, done_runs)
+    for path, how in PATHS.items():
+        names = [c for c in camp.controllers if camp.paths[c] == path]
+        if names:
+            sys.stderr.write(f"{camp.name}: {how}: {', '.join(names)}\n")
     if todo:
         from distributed import as_completed
         client, cluster = client_for(workers, scheduler)

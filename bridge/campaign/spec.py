@@ -246,7 +246,8 @@ def _distribution(key: str, table: Any, file) -> tuple[str, Any, bool, list[str]
             raise ConfigError(file, f"{where}.{kind}", f"expected 0 < lo <= hi, got {arg!r}")
     if relative and (kind in ("integers",) or not all(isinstance(a, (int, float)) and not isinstance(a, bool)
                                                       for a in arg)):
-        raise ConfigError(file, f"{where}.relative", f"needs numbers (uniform, log_uniform, normal, choice, grid), not {kind}")
+        raise ConfigError(file, f"{where}.relative",
+                          f"needs numbers (uniform, log_uniform, normal, choice, grid), not {kind}")
     return kind, arg, relative, also
 
 

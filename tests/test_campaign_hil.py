@@ -1,0 +1,137 @@
+"""Campaigns fly the realistic boat: runs with sensors, the estimator and thrusters, and every
+variant without a batch form (noise-aware, and whatever autopilot.variants.VARIANTS lists),
+go through the single-run core; thruster, sensor-grade, mass and path keys are drawn per run;
+a row equals its printed single re-run exactly; the report draws categories per category."""
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+
+import pyarrow.parquet as pq
+import pytest
+
+from autopilot import variants
+from bridge.campaign import single, spec
+
+HIL = """
+[campaign]
+name = "hil"
+scenario = "cs2-hil"
+controllers = ["noise-aware", "paper"]
+runs = 2
+seed = 3
+
+[set]
+"scenario.duration" = 10.0
+"scenario.settle_time" = 2.0
+
+[vary."thrusters.surge.time_constant"]
+uniform = [0.5, 1.5]
+relative = true
+also = ["thrusters.surge.time_constant_reverse"]
+
+[vary."thrusters.yaw.rate"]
+log_uniform = [0.5, 2.0]
+relative = true
+also = ["thrusters.yaw.rate_reverse"]
+
+[vary."sensors.gnss.grade"]
+grid = ["rtk", "standard"]
+
+[vary."sensors.seed"]
+integers = [0, 1000000]
+
+[vary."plant.overrides.m"]
+uniform = [0.7, 1.3]
+relative = true
+
+[vary."disturbance.scale"]
+uniform = [0.0, 2.0]
+
+[vary."reference"]
+choice = [{kind = "circle", radius = 4.0, speed = 0.2, center = [4.0, 0.0]},
+          {kind = "sinusoid", amplitude = 1.0, wavelength = 15.0, speed = 0.2}]
+"""
+RERUN_EQUAL = [k for k in single.METRICS if k not in ("diverged", "wall_time_s", "steps_per_s")]
+
+
+def _write(tmp_path, text: str):
+    path = tmp_path / "hil.toml"
+    path.write_text(text)
+    return path
+
+
+def test_realistic_keys_are_drawn_per_run(tmp_path):
+    camp = spec.load(_write(tmp_path, HIL))
+    assert camp.paths == {"noise-aware": "single", "paper": "single"}  # sensors and thrusters
+    for i, d in enumerate(camp.draws):
+        sc = camp.scenario(i)
+        surge, yaw = sc.thrusters
+        # one factor on lag ahead and astern (cs2-hil: 0.1 s and 0.15 s) ...
+        assert surge.time_constant_reverse / 0.15 == pytest.approx(surge.time_constant / 0.1, rel=1e-12)
+        # ... and on a reverse rate the file leaves to default to the ahead one (6 N m/s)
+        assert yaw.rate == yaw.rate_reverse == d["thrusters.yaw.rate"] and 3.0 <= yaw.rate <= 12.0
+        assert sc.sensors["gnss"]["grade"] == ("rtk", "standard")[i % 2]
+        assert sc.sensors["gnss"]["position_std"] == {"rtk": 0.0085, "standard": 0.4}[sc.sensors["gnss"]["grade"]]
+        assert sc.sensors["seed"] == d["sensors.seed"]
+    assert camp.draws[0]["sensors.seed"] != camp.draws[1]["sensors.seed"]
+
+
+def test_a_variant_without_batch_form_takes_the_single_path(tmp_path, monkeypatch):
+    text = HIL.replace('scenario = "cs2-hil"', 'scenario = "paper"').split("[vary.")[0]
+    camp = spec.load(_write(tmp_path, text.replace('["noise-aware", "paper"]', '["paper", "noise-aware"]')))
+    assert camp.paths == {"paper": "batch", "noise-aware": "single"}
+    assert camp.chunk_sizes == {"paper": 2, "noise-aware": 2}
+    # a variant added to the autopilot later is accepted as it is listed, and flown by the core
+    monkeypatch.setattr(variants, "VARIANTS", variants.VARIANTS + ("paper-new",))
+    camp = spec.load(_write(tmp_path, text.replace('["noise-aware", "paper"]', '["paper-new"]')))
+    assert camp.paths == {"paper-new": "single"}
+
+
+@pytest.fixture(scope="module")
+def flown(tmp_path_factory):
+    d = tmp_path_factory.mktemp("hil")
+    path = _write(d, HIL)
+    p = subprocess.run([sys.executable, "-m", "bridge.cli", "campaign", str(path), "--out", str(d / "out"),
+                        "--workers", "1"], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    return d / "out", p
+
+
+def test_the_realistic_path_runs_sensors_estimator_thrusters_and_noise_aware(flown):
+    out, p = flown
+    assert "hil: 4/4 runs" in p.stderr and "single-run core" in p.stderr  # progress, and which path
+    rows = pq.read_table(out / "runs.parquet").to_pylist()
+    assert sorted((r["controller"], r["run"]) for r in rows) == [(c, i) for c in ("noise-aware", "paper")
+                                                                  for i in range(2)]
+    assert all(r["path"] == "single" and r["setpoint_messages"] > 0 for r in rows)
+    est = {(r["controller"], r["in.sensors.gnss.grade"]): r["rms_est_x_m"] for r in rows}
+    for c in ("noise-aware", "paper"):  # the estimator ran on what the drawn receiver measured
+        assert 0 < est[c, "rtk"] < 0.05 < est[c, "standard"]
+    assert all(r["saturated_fraction"] is not None and math.isfinite(r["rms_position_error_m"]) for r in rows)
+
+
+def test_a_row_equals_its_printed_single_rerun_exactly(flown):
+    out, _ = flown
+    rows = pq.read_table(out / "runs.parquet").to_pylist()
+    command = next(c for c in (out / "worst" / "commands.txt").read_text().splitlines() if "noise-aware" in c)
+    words = command.split()
+    assert words[:2] == ["msv-hil", "run"] and "--transport" in words
+    p = subprocess.run([sys.executable, "-m", "bridge.cli", *words[1:]], capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr
+    m = json.loads((out / "worst" / words[-1].rsplit("/", 1)[-1] / "metrics.json").read_text())
+    run = int(words[2].rsplit("run", 1)[1].removesuffix(".toml"))
+    row = next(r for r in rows if r["controller"] == "noise-aware" and r["run"] == run)
+    for key in RERUN_EQUAL + [k for k in row if k.startswith("rms_est_")]:
+        assert row[key] == m[key], key  # tolerance 0: the same core on the same scenario
+
+
+def test_categories_are_drawn_per_category(flown):
+    out, _ = flown
+    assert (out / "figures" / "rms_by_category.png").stat().st_size > 10_000
+    page = (out / "campaign.md").read_text()
+    assert "### By sensors.gnss.grade" in page and "| standard | paper |" in page
+    assert "p95 RMS (m) | holds 1 cm | holds 2 cm | holds 5 cm" in page
+    assert "rms_by_category.png" in page
