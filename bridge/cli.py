@@ -4,7 +4,7 @@
     msv-hil run [SCENARIO] --out DIR        run one scenario end to end (figures, metrics, CSV, logs)
     msv-hil view [--connect EP | --replay FILE]   live Foxglove view of a run, or of a recorded one
     msv-hil compare SCENARIO --out DIR      run every controller variant, write a table
-    msv-hil campaign SPEC.toml --out DIR    thousands of scenario variations, many boats at once, on Dask
+    msv-hil campaign SPEC.toml --out DIR    thousands of scenario variations on Dask, ideal or realistic boat
     msv-hil bench --out DIR                 run every benchmark beside its floor
 
 Exit status (docs/cli.md): 0 on success; 2 on bad input (scenario, option, output path,
@@ -396,7 +396,8 @@ def parser() -> argparse.ArgumentParser:
     view = view_parser()
     v = sub.add_parser("view", parents=[view], add_help=False, help=view.description, description=view.description)
     v.set_defaults(func=cmd_view)
-    k = sub.add_parser("campaign", help="run a campaign of scenario variations (docs/robustness.md)")
+    k = sub.add_parser("campaign", help="run a campaign of scenario variations, every controller, the ideal or the "
+                       "realistic boat (docs/robustness.md)")
     k.add_argument("campaign", help="campaign TOML file (bridge/campaigns/ holds the packaged ones)")
     k.add_argument("--out", required=True, help="output directory")
     k.add_argument("--workers", type=int, default=2, help="worker processes of the local Dask cluster")

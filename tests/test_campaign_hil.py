@@ -6,14 +6,19 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import subprocess
 import sys
+from pathlib import Path
 
 import pyarrow.parquet as pq
 import pytest
 
 from autopilot import variants
 from bridge.campaign import single, spec
+from bridge.config import ConfigError, load_toml
+
+CAMPAIGNS = Path(spec.__file__).resolve().parent.parent / "campaigns"
 
 HIL = """
 [campaign]
@@ -43,12 +48,13 @@ grid = ["rtk", "standard"]
 [vary."sensors.seed"]
 integers = [0, 1000000]
 
+[vary."disturbance.scale"]
+uniform = [0.0, 2.0]
+
 [vary."plant.overrides.m"]
 uniform = [0.7, 1.3]
 relative = true
-
-[vary."disturbance.scale"]
-uniform = [0.0, 2.0]
+also = ["plant.overrides.I_z"]
 
 [vary."reference"]
 choice = [{kind = "circle", radius = 4.0, speed = 0.2, center = [4.0, 0.0]},
@@ -76,6 +82,7 @@ def test_realistic_keys_are_drawn_per_run(tmp_path):
         assert sc.sensors["gnss"]["grade"] == ("rtk", "standard")[i % 2]
         assert sc.sensors["gnss"]["position_std"] == {"rtk": 0.0085, "standard": 0.4}[sc.sensors["gnss"]["grade"]]
         assert sc.sensors["seed"] == d["sensors.seed"]
+        assert sc.coefficients.I_z / 1.76 == pytest.approx(sc.coefficients.m / 23.8, rel=1e-12)  # one factor
     assert camp.draws[0]["sensors.seed"] != camp.draws[1]["sensors.seed"]
 
 
@@ -135,3 +142,31 @@ def test_categories_are_drawn_per_category(flown):
     assert "### By sensors.gnss.grade" in page and "| standard | paper |" in page
     assert "p95 RMS (m) | holds 1 cm | holds 2 cm | holds 5 cm" in page
     assert "rms_by_category.png" in page
+
+
+def test_the_packaged_realistic_campaign_is_the_issues(tmp_path):
+    """bridge/campaigns/realistic.toml: >= 2,000 runs of 200 s of cs2-hil, every run on the
+    single-run core, the variations asked for. Variants and keys the autopilot does not have yet
+    (the actuator-aware ones) are left out of the copy loaded here, not out of the file."""
+    path = CAMPAIGNS / "realistic.toml"
+    doc = load_toml(path)
+    head = doc["campaign"]
+    assert head["scenario"] == "cs2-hil" and head["runs"] * len(head["controllers"]) >= 2000
+    assert set(head["controllers"]) == {"paper", "no-sat-comp", "periodic", "noise-aware", "paper-aw",
+                                        "noise-aware-aw"}
+    assert set(doc["vary"]) >= {"thrusters.surge.time_constant", "thrusters.surge.rate", "thrusters.yaw.time_constant",
+                                "thrusters.yaw.rate", "autopilot.actuators.time_scale",
+                                "autopilot.actuators.rate_scale", "sensors.gnss.grade", "sensors.seed",
+                                "plant.overrides.m", "plant.overrides.I_z", "disturbance.scale",
+                                "disturbance.random.seed", "reference"}
+    known = [c for c in head["controllers"] if c in variants.VARIANTS]
+    text = re.sub(r"^controllers = .*$", f"controllers = {json.dumps(known)}", path.read_text(), flags=re.M)
+    try:
+        camp = spec.load(_write(tmp_path, text))
+    except ConfigError as exc:  # no [autopilot.actuators] yet
+        assert "autopilot" in exc.key, exc
+        text = re.sub(r'\[vary\."autopilot\.actuators\.\w+"\]\nlog_uniform = \[0\.5, 2\.0\]\n', "", text)
+        camp = spec.load(_write(tmp_path, text))
+    assert set(camp.paths.values()) == {"single"} and camp.scenario(0).duration == 200.0
+    assert {d["sensors.gnss.grade"] for d in camp.draws} == {"rtk", "standard"}
+    assert {d["reference"]["kind"] for d in camp.draws} == {"circle", "sinusoid", "figure_eight"}
