@@ -35,7 +35,7 @@ TOP_NUMERIC = 3  # the page breaks the RMS down by this many most influential nu
 FIGURES = (("rms_cdf.png", "CDF of RMS per controller"),
            ("rms_by_category.png", "RMS per category (coefficient set, path, GNSS grade) and controller"),
            ("rms_vs_setpoint_share.png", "RMS against set-point share"),
-           ("rms_over_inputs.png", "RMS over the two most influential numeric inputs"))
+           ("rms_over_inputs.png", "Median RMS over the most influential numeric inputs"))
 
 
 def _table(table) -> dict[str, np.ndarray]:
@@ -133,6 +133,22 @@ def influence(rows: dict, controller: str, where=True) -> list[tuple[str, float]
     return sorted(out, key=lambda p: -p[1])
 
 
+def top_numeric(rows: dict, controller: str, n: int, where=True) -> list[str]:
+    """The ``n`` numeric inputs of most influence on ``controller``'s RMS, each once: an input
+    drawn with another (``also``, the same ranks) is left out behind it."""
+    sel = (rows["controller"] == controller) & where
+    categories = categorical_inputs(rows)
+    out, ranks = [], []
+    for name, _ in influence(rows, controller, where):
+        if name in categories:
+            continue
+        r = _rank(_num(rows[name][sel]))
+        if not any(np.array_equal(r, q) for q in ranks):
+            out.append(name)
+            ranks.append(r)
+    return out[:n]
+
+
 def figures(rows: dict, controllers, out: Path) -> list[Path]:
     import matplotlib
     matplotlib.use("Agg")
@@ -167,24 +183,43 @@ def figures(rows: dict, controllers, out: Path) -> list[Path]:
     ax.grid(alpha=0.3)
     paths.append(_save(fig, out / "rms_vs_setpoint_share.png"))
     paths.append(category_figure(rows, controllers, out / "rms_by_category.png"))
-    categories = categorical_inputs(rows)
-    top = [name for name, _ in influence(rows, controllers[0]) if name not in categories][:2]
-    if len(top) == 2:
-        fig, axes = plt.subplots(1, len(controllers), figsize=(3.2 * len(controllers), 3.4), sharex=True,
-                                 sharey=True, squeeze=False)
-        for ax, c in zip(axes[0], controllers):
-            sel = rows["controller"] == c
-            x, y = _as_number(rows[top[0]][sel]), _as_number(rows[top[1]][sel])
-            rms = _num(rows["rms_position_error_m"][sel])
-            sc = ax.scatter(x, y, c=np.log10(np.clip(np.where(np.isfinite(rms), rms, 1e3), 1e-4, 1e3)), s=5,
-                            cmap="viridis", vmin=-3, vmax=1)
-            ax.set_title(c, fontsize=9)
-            ax.set_xlabel(top[0].removeprefix("in."), fontsize=8)
-        axes[0][0].set_ylabel(top[1].removeprefix("in."), fontsize=8)
-        fig.colorbar(sc, ax=axes[0].tolist(), label="log10 RMS (m)")
-        fig.suptitle(f"RMS over the two most influential numeric inputs (for {controllers[0]})", fontsize=10)
-        paths.append(_save(fig, out / "rms_over_inputs.png", tight=False))
+    top = top_numeric(rows, controllers[0], TOP_NUMERIC + 1)
+    if top:
+        paths.append(input_figure(rows, controllers, top, out / "rms_over_inputs.png"))
     return paths
+
+
+def _marks(ax) -> None:
+    for h, style in ((0.02, "--"), (0.05, ":")):
+        ax.axhline(h, color="grey", lw=0.8, ls=style)
+
+
+def input_figure(rows: dict, controllers, names, path: Path) -> Path:
+    """The RMS over each numeric input in ``names``: per controller the median RMS of the runs
+    in each eighth of the input's range of draws (the runs as faint dots); 2 cm and 5 cm marked."""
+    import matplotlib.pyplot as plt
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    fig, axes = plt.subplots(1, len(names), figsize=(3.4 * len(names), 3.6), sharey=True, squeeze=False)
+    for ax, name in zip(axes[0], names):
+        for j, c in enumerate(controllers):
+            sel = rows["controller"] == c
+            x, y = _num(rows[name][sel]), np.minimum(_rms(rows, sel), SHOWN_MAX_M)
+            edges = np.unique(np.quantile(x, np.linspace(0.0, 1.0, 9)))
+            bins = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, max(len(edges) - 2, 0))
+            centers = [np.median(x[bins == b]) for b in range(len(edges) - 1) if np.any(bins == b)]
+            medians = [np.median(y[bins == b]) for b in range(len(edges) - 1) if np.any(bins == b)]
+            color = colors[j % len(colors)]
+            ax.scatter(x, y, s=2, alpha=0.15, color=color, linewidths=0)
+            ax.plot(centers, medians, "o-", ms=3, lw=1.2, color=color, label=c)
+        ax.set_xlabel(name.removeprefix("in."), fontsize=8)
+        ax.set_yscale("log")
+        _marks(ax)
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("RMS position error (m)")
+    axes[0][0].legend(fontsize=7)
+    fig.suptitle(f"Median RMS over the most influential numeric inputs (for {controllers[0]}; "
+                 "dots: runs; lines: 2 cm, 5 cm)", fontsize=10)
+    return _save(fig, path)
 
 
 def category_figure(rows: dict, controllers, path: Path) -> Path:
@@ -221,8 +256,7 @@ def category_figure(rows: dict, controllers, path: Path) -> Path:
         ax.set_xlim(-0.5, len(values) - 0.5)
         ax.set_title(title, fontsize=9)
         ax.set_yscale("log")
-        for h, style in ((0.02, "--"), (0.05, ":")):
-            ax.axhline(h, color="grey", lw=0.8, ls=style)
+        _marks(ax)
         ax.grid(alpha=0.3, axis="y")
     axes[0][0].set_ylabel("RMS position error after settling (m)")
     axes[0][0].text(-0.45, 0.02, "2 cm", color="grey", fontsize=7, va="bottom")
@@ -363,8 +397,7 @@ def page(camp: specs.Campaign, res: dict, figures_rel: str) -> str:
             if name not in (sets, "in.reference.kind"):
                 lines += [f"### By {name.removeprefix('in.')}{title}", "",
                           breakdown(rows, ctrl, name, label=name.removeprefix("in."), where=where)]
-        categories = categorical_inputs(rows)
-        for name in [k for k, _ in influence(rows, ctrl[0], where) if k not in categories][:TOP_NUMERIC]:
+        for name in top_numeric(rows, ctrl[0], TOP_NUMERIC, where):
             x = _num(rows[name][(rows["controller"] == ctrl[0]) & where])
             edges = list(np.unique(np.quantile(x, np.linspace(0.0, 1.0, 4))))
             if len(edges) > 2 and name != "in.disturbance.scale":

@@ -37,6 +37,7 @@ nodes of `msv-hil run --transport inprocess`, one run after another).
 from __future__ import annotations
 
 import copy
+import dataclasses
 import hashlib
 import itertools
 import json
@@ -343,12 +344,11 @@ def load(path: str | Path) -> Campaign:
                     chunk_runs=head["chunk_runs"], vary={k: list(v) for k, v in vary.items()},
                     draws=tuple(draws), paths={}, chunk_sizes={})
     built = validate_runs(camp)
-    steps = base_sc.samples * base_sc.sensor_every
-    for c in controllers:
-        camp.paths[c] = path_of(built, c)
-        chunk = head["chunk_runs"] or max(1, int(CHUNK_BOAT_STEPS[camp.paths[c]] // max(1, steps)))
-        camp.chunk_sizes[c] = min(chunk, head["runs"])
-    return camp
+    paths = {c: path_of(built, c) for c in controllers}
+    steps = max(1, base_sc.samples * base_sc.sensor_every)
+    sizes = {c: min(head["chunk_runs"] or max(1, int(CHUNK_BOAT_STEPS[paths[c]] // steps)), head["runs"])
+             for c in controllers}
+    return dataclasses.replace(camp, paths=paths, chunk_sizes=sizes)
 
 
 def path_of(built, controller: str) -> str:
