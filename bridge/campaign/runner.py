@@ -2,8 +2,10 @@
 to DIR/chunks/<id>.parquet as it finishes, so that ``--resume`` skips what is done.
 
 By default a LocalCluster on loopback (``host="127.0.0.1"``, no dashboard, worker
-processes with one thread each: the work is numpy-bound); ``scheduler`` names a running
-one (``dask scheduler`` / ``dask worker``), whose workers must import this project.
+processes with one thread each: the work is numpy- or Python-bound); ``scheduler`` names a
+running one (``dask scheduler`` / ``dask worker``), whose workers must import this project.
+A task runs its chunk on the controller's path (``Campaign.paths``): the batch engine, or
+the single-run core one run after another.
 
 Nothing is lost or done twice: a chunk file appears only complete (written to a
 temporary name, then renamed); a chunk whose file exists is not submitted again; a task
