@@ -1,6 +1,6 @@
 """docs/architecture.md's layers hold: each module imports from layers below or from its
-own layer in its own package, and the pure cores import nothing of the project outside
-their package."""
+own layer in its own package, the pure cores import nothing of the project outside
+their package, and the link layer imports nothing above it."""
 from __future__ import annotations
 
 import ast
@@ -13,9 +13,9 @@ PURE = {  # layer 1
     "plant_sim.saturation", "plant_sim.coefficients", "plant_sim.dynamics", "plant_sim.disturbance", "plant_sim.plant",
     "autopilot.params", "autopilot.reference", "autopilot.command_filter", "autopilot.rbf", "autopilot.backstepping",
     "autopilot.trigger", "autopilot.los_pid", "autopilot.variants", "autopilot.vehicle", "autopilot.mission",
-    "autopilot.geodesy", "autopilot.parameters", "autopilot.fence", "autopilot.battery", "autopilot.estimator",
+    "autopilot.geodesy", "autopilot.modes", "autopilot.parameters", "autopilot.fence", "autopilot.battery", "autopilot.estimator",
     "plant_sim.sensors", "plant_sim.thrusters",
-    "bridge.config", "bridge.link.frames", "bridge.link.serialline", "bridge.record", "bridge.stopping", "bridge.progress",
+    "bridge.config", "bridge.link.frames", "bridge.link.signing", "bridge.link.serialline", "bridge.record", "bridge.stopping", "bridge.progress",
 }
 FOUNDATION = {"bridge.link.wire", "bridge.link.transport", "bridge.link.endpoints", "bridge.link.budget",
               "bridge.scenario", "bridge.process_common", "bridge.telemetry.session",
@@ -27,6 +27,8 @@ PROCESSES = {"plant_sim.process", "autopilot.process", "bridge.telemetry.publish
              "bridge.link.faultproxy", "bridge.link.fuzz"}
 LAYER = {**{m: 1 for m in PURE}, **{m: 2 for m in FOUNDATION}, **{m: 3 for m in ON_THE_WIRE},
          **{m: 4 for m in PROCESSES}}
+LINK_LAYER = {"bridge.link.wire", "bridge.link.frames", "bridge.link.signing", "bridge.link.serialline",
+              "bridge.link.transport", "bridge.link.budget", "bridge.link.endpoints"}
 PACKAGE_INITS = {"plant_sim", "autopilot", "bridge", "bridge.benchmarks", "bridge.link", "bridge.telemetry",
                  "bridge.campaign"}
 
@@ -38,11 +40,13 @@ def _modules() -> dict[str, set[str]]:
             name = ".".join(path.relative_to(ROOT).with_suffix("").parts).removesuffix(".__init__")
             deps = set()
             for node in ast.walk(ast.parse(path.read_text())):
-                names = [node.module] if isinstance(node, ast.ImportFrom) and node.module else \
+                names = [node.module, *(f"{node.module}.{a.name}" for a in node.names)] \
+                    if isinstance(node, ast.ImportFrom) and node.module else \
                     [a.name for a in node.names] if isinstance(node, ast.Import) else []
                 deps |= {n for n in names if n.split(".")[0] in PACKAGES}
             out[name] = deps
-    return out
+    # `from bridge.link import budget` imports the module bridge.link.budget; `from x import name`, x only
+    return {name: {d for d in deps if d in out} for name, deps in out.items()}
 
 
 def _layer(module: str) -> int:
@@ -67,3 +71,14 @@ def test_pure_cores_stay_inside_their_package():
         if module in PURE:
             outside = {d for d in deps if d.split(".")[0] != module.split(".")[0]}
             assert not outside, (module, outside)
+
+
+def test_the_link_layer_imports_nothing_above_it():
+    """The wire format and the links under it import one another and leaves (modules that
+    import nothing of the project: autopilot.modes, autopilot.geodesy) only: not the
+    vehicle, not the scenario, nothing that imports them back."""
+    modules = _modules()
+    assert LINK_LAYER <= modules.keys()
+    for module in LINK_LAYER:
+        for dep in modules[module] - PACKAGE_INITS:
+            assert dep in LINK_LAYER or not modules[dep] - PACKAGE_INITS, (module, dep, sorted(modules[dep]))

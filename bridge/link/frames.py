@@ -7,12 +7,14 @@ thousands of times a second, so `Frames` packs and parses exactly those kinds, t
 the struct layout, the field order, the CRC extra and the trimming rule from
 pymavlink's own message classes, and hands back pymavlink message objects. The bytes
 are identical to pymavlink's (tests/test_frames.py checks on random messages), signed
-ones too: with the pymavlink object's signing key set, frames are signed and checked
-here as pymavlink does (SHA-256 over key, frame, link id and timestamp; timestamps that
-do not grow per stream refused), sharing its signing state, at about 1 us a frame
-instead of pymavlink's 6-11 us. Anything else (other message ids, a datagram that is not
-a run of whole, valid frames, a bad or missing signature) is left to pymavlink, which
-also counts why a datagram was rejected. The field meanings stay in `bridge.link.wire`.
+ones too: with the pymavlink object's signing key set, frames are signed here as
+pymavlink does and checked by the signing rules (`bridge.link.signing`: the signature
+verified, timestamps that do not grow per stream refused, the state moved only by
+frames that pass), sharing its signing state, at about 1 us a frame instead of
+pymavlink's 6-11 us. Anything else (other message ids, a datagram that is not a run of
+whole, valid frames, a bad or missing signature) is left to the codec's pymavlink
+parser (whose signature check is `bridge.link.signing.verify` too), which also counts
+why a datagram was rejected. The field meanings stay in `bridge.link.wire`.
 """
 from __future__ import annotations
 
@@ -23,11 +25,12 @@ from itertools import accumulate
 from fastcrc.crc16 import mcrf4xx
 from pymavlink.dialects.v20.common import MAVLink_header
 
+from bridge.link.signing import SIGNATURE_LEN, accept, authentic, fresh, stream_stamp
+
 MAGIC_V2 = 0xFD
 HEADER_LEN = 10
 CRC_LEN = 2
 SIGNED = 0x01  # incompat flag of a signed frame
-SIGNATURE_LEN = 13  # link id (1), timestamp (6, 10 us units), signature (6)
 _STAMP = struct.Struct("<BQ")  # link id and timestamp; the timestamp's top two bytes are cut off
 HEADER = struct.Struct("<BBBBBBBHB")  # magic, len, incompat, compat, seq, sys, comp, id low 16, id high 8
 _CRC = struct.Struct("<H")
@@ -124,12 +127,9 @@ class Frames:
             if crc != mcrf4xx(datagram[pos + 1:stop] + kind.crc_extra):
                 return None
             if key is not None:
-                stream = (frame[-13], sysid, compid)
-                stamp = int.from_bytes(frame[-12:-6], "little")
-                last = seen.get(stream, stamps.get(stream))
-                if (last is not None and stamp <= last) or (last is None and stamp + 6_000_000 < signing.timestamp) \
-                        or hashlib.sha256(key + frame[:-6]).digest()[:6] != frame[-6:]:
-                    return None  # replayed, stale or forged (pymavlink's rules): pymavlink counts it
+                stream, stamp = stream_stamp(frame, sysid, compid)
+                if not (fresh(signing, stamp, seen.get(stream, stamps.get(stream))) and authentic(key, frame)):
+                    return None  # replayed, stale or forged: the codec's parser refuses it alone, and counts it
                 seen[stream] = stamp
             m = kind.cls(*kind.fields(datagram[pos + HEADER_LEN:stop]))
             m._msgbuf = bytearray(frame)
@@ -141,8 +141,8 @@ class Frames:
                 m._link_id = frame[-13]
             out.append(m)
             pos = stop + CRC_LEN + tail
+        for stream, stamp in seen.items():  # every frame passed: now they move the state
+            accept(signing, stream, stamp)
         if seen:
-            stamps.update(seen)
-            signing.timestamp = max(signing.timestamp, *seen.values())
             signing.goodsig_count += len(out)
         return out
