@@ -28,6 +28,7 @@ import hashlib
 import math
 import os
 import secrets
+import shutil
 import tempfile
 import time
 from collections import Counter
@@ -328,14 +329,57 @@ def load_signing_key(path: str | os.PathLike) -> bytes:
     return hashlib.sha256(text.encode()).digest()
 
 
+KEY_FOLDER_PREFIX = "msv-hil-key-"  # then the launcher's pid, a dash and mkdtemp's random part
+
+
 @contextlib.contextmanager
-def run_key():
-    """A fresh random signing key for one run, in a key file only this user can read, for
-    as long as the `with` lasts (the launcher gives it to plant and autopilot)."""
-    with tempfile.TemporaryDirectory(prefix="msv-hil-key-") as folder:  # made 0700
-        path = Path(folder) / "link.key"
-        path.write_text(secrets.token_hex(32), encoding="utf-8")
-        yield path
+def run_key(base: str | os.PathLike | None = None):
+    """A fresh random signing key for one run, for as long as the `with` lasts (the
+    launcher gives it to plant and autopilot): a key file 0600 in a folder 0700, whatever
+    the umask, named after this process, in `base` (default: the temporary directory).
+    Folders that a launcher killed before it could remove its own (kill -9) left behind
+    are removed first (`remove_stale_keys`)."""
+    base = Path(base if base is not None else tempfile.gettempdir())
+    remove_stale_keys(base)
+    folder = Path(tempfile.mkdtemp(prefix=f"{KEY_FOLDER_PREFIX}{os.getpid()}-", dir=base))
+    try:
+        os.chmod(folder, 0o700)  # mkdtemp asks 0700, which a umask can cut further
+        fd = os.open(folder / "link.key", os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+        try:
+            os.fchmod(fd, 0o600)  # exactly: the umask applies to os.open's mode
+            os.write(fd, secrets.token_hex(32).encode())
+        finally:
+            os.close(fd)
+        yield folder / "link.key"
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+def remove_stale_keys(base: str | os.PathLike) -> list[Path]:
+    """Remove the key folders in `base` of this user whose launcher is no longer running;
+    the folders removed. A folder whose process id is in use (by its launcher, or by a
+    process that reused the id) is kept."""
+    removed = []
+    for folder in Path(base).glob(KEY_FOLDER_PREFIX + "*"):
+        pid = folder.name[len(KEY_FOLDER_PREFIX):].partition("-")[0]
+        try:
+            if not pid.isdigit() or folder.lstat().st_uid != os.getuid() or _running(int(pid)):
+                continue
+        except OSError:
+            continue
+        shutil.rmtree(folder, ignore_errors=True)
+        removed.append(folder)
+    return removed
+
+
+def _running(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's process: running
+        return True
+    return True
 
 
 def _cause(reason: str) -> str:
