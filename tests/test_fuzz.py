@@ -1,8 +1,9 @@
 """Fuzzed datagrams into every port of a lockstep run: nothing crashes, nothing used, all counted.
 
 Plant and autopilot admit only each other (connected sockets: tests/test_hostile_link.py
-floods them from outside), so the fuzz reaches them the one way left, from the peer's
-address: through a fault proxy without faults standing for the link. Separate processes
+floods them from outside), and so does a fault proxy unless told otherwise, so the fuzz
+reaches them through a fault proxy without faults standing for the link that admits the
+plant/autopilot fuzzer's port too (`--admit`). Separate processes
 (`bridge.link.fuzz`) send 50,000 datagrams into the plant's side of the link and 50,000
 into the autopilot's, 10,000 into the autopilot's ground-station port and 50,000 into
 msv-bridge's input, as fast as their queues drain, while plant and autopilot run lockstep on
@@ -43,7 +44,7 @@ def fuzzed(tmp_path_factory):
     """A lockstep run with its bridge, fuzzed on every port, stopped once the fuzz is done."""
     tmp = tmp_path_factory.mktemp("fuzz")
     sc = load("paper")
-    plant_port, ap_port, plant_side, ap_side = free_udp_ports(4)
+    plant_port, ap_port, plant_side, ap_side, fuzz_port = free_udp_ports(5)
     rec = tmp / "records"
     common = ("--scenario", sc.file, "--duration", "3600", "--clock", "lockstep", "--out", str(rec))
     with Procs() as procs:
@@ -54,7 +55,8 @@ def fuzzed(tmp_path_factory):
         # liveness timeouts well above any stall a shared CPU gives, so that only the fuzz could trip them
         # named values off: their TRK_ERR is NaN until the first sample, which the bridge refuses as the fuzz's
         proxy = procs.start("bridge.link.faultproxy", "--plant-port", str(plant_port), "--autopilot-port",
-                            str(ap_port), "--plant-side-port", str(plant_side), "--autopilot-side-port", str(ap_side))
+                            str(ap_port), "--plant-side-port", str(plant_side), "--autopilot-side-port", str(ap_side),
+                            "--admit", str(fuzz_port))
         proxy.wait_for("READY")
         ap = procs.start("autopilot.process", *common, "--port", str(ap_port), "--plant-port", str(ap_side),
                          "--telemetry-timeout", "5", "--gcs", f"127.0.0.1:{tap_port}",
@@ -68,7 +70,8 @@ def fuzzed(tmp_path_factory):
         behind = {"plant": plant_port, "autopilot": ap_port}  # the ends behind the proxy: their queues too
         fuzzers = [procs.start("bridge.link.fuzz", *(a for role in roles for a in (f"--{role}-port", str(ports[role]))),
                                *(a for role in roles if role in behind for a in ("--watch", f"{role}={behind[role]}")),
-                               "--count", str(COUNTS[roles[0]]), "--seed", "8") for roles in FUZZERS]
+                               "--count", str(COUNTS[roles[0]]), "--seed", "8",
+                               *(("--bind", str(fuzz_port)) if "plant" in roles else ())) for roles in FUZZERS]
         report = {}
         for fuzz in fuzzers:
             report.update(json.loads(fuzz.wait_for("DONE", timeout=180).split(" ", 1)[1]))

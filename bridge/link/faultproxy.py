@@ -4,7 +4,9 @@
         --plant-side-port X --autopilot-side-port Y [--loss 0.2 --burst 3 --delay-ms 5 ...]
 
 The plant sends to X (its `--autopilot-port`), the autopilot to Y (its `--plant-port`);
-the proxy forwards each datagram to the other end after its faults, drawn independently
+X takes datagrams from the plant's port P alone and Y from the autopilot's A alone
+(connected sockets: the kernel drops any other local sender's; `--admit PORT` lets a
+fuzzer's port in too, filtered and counted as `foreign` otherwise). The proxy forwards each datagram to the other end after its faults, drawn independently
 per direction from a generator seeded with `--seed`:
 
 - loss: a datagram is dropped with probability `loss`; with `burst` > 1 the losses come
@@ -124,17 +126,32 @@ class Direction:
 
 
 class UdpEnd:
-    """A UDP socket on 127.0.0.1 that one process sends to; what the proxy writes goes back to that process."""
+    """A UDP socket on 127.0.0.1 that one process sends to; what the proxy writes goes back
+    to that process. It takes datagrams from that process alone: the socket is connected to
+    it, so the kernel drops every other sender's (as `transport.UdpLink` does). With
+    `admit` (ports on 127.0.0.1), datagrams from those are taken too, and every other
+    sender's is read and dropped here, counted in `foreign`."""
 
-    def __init__(self, port: int, dest_port: int):
+    def __init__(self, port: int, dest_port: int, admit: tuple[int, ...] = ()):
         self.sock = bind_udp(port, rcvbuf=1 << 21)
         self.dest = (LOOPBACK, dest_port)
+        self.admitted = {self.dest, *((LOOPBACK, p) for p in admit)} if admit else None
+        self.foreign = 0
+        if self.admitted is None:
+            self.sock.connect(self.dest)
 
     def fileno(self) -> int:
         return self.sock.fileno()
 
-    def read(self) -> bytes:
-        return self.sock.recv(65535)
+    def read(self) -> bytes | None:
+        """The next datagram; None if it came from a sender this end does not take."""
+        if self.admitted is None:
+            return self.sock.recv(65535)
+        data, source = self.sock.recvfrom(65535)
+        if source not in self.admitted:
+            self.foreign += 1
+            return None
+        return data
 
     def write(self, data: bytes) -> None:
         self.sock.sendto(data, self.dest)
@@ -193,7 +210,9 @@ class Proxy:
             for end in ready:
                 try:
                     data = end.read()
-                except OSError:
+                except OSError:  # ECONNREFUSED: the peer is not up (yet, or again)
+                    continue
+                if data is None:
                     continue
                 direction, line, out = self.routes[end]
                 for t in direction.releases(now):
@@ -206,6 +225,9 @@ class Proxy:
     def stats(self) -> dict:
         (to_autopilot, line_a, _), (to_plant, line_p, _) = self.routes.values()
         out = {"plant_to_autopilot": dict(to_autopilot.counts), "autopilot_to_plant": dict(to_plant.counts)}
+        for name, end in zip(("plant_to_autopilot", "autopilot_to_plant"), self.routes):
+            if getattr(end, "admitted", None) is not None:
+                out[name]["foreign"] = end.foreign
         if line_a is not None:
             out["line"] = {"plant_to_autopilot": line_a.as_dict(), "autopilot_to_plant": line_p.as_dict()}
         return out
@@ -219,6 +241,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--autopilot-side-port", type=int, help="port the autopilot sends to")
     p.add_argument("--pty", action="store_true", help="relay between two pseudo-terminals instead of UDP ports")
     p.add_argument("--stats", help="write the counters here (JSON) on exit")
+    p.add_argument("--admit", type=int, action="append", default=[], metavar="PORT",
+                   help="also take datagrams sent from 127.0.0.1:PORT on both sides (a fuzzer standing for the "
+                        "link, tests/test_fuzz.py); repeatable. Without it each side takes its own process's only")
     add_fault_options(p, defaults=True)
     return p
 
@@ -236,13 +261,14 @@ def ends(args: argparse.Namespace) -> tuple:
     """The plant's end and the autopilot's end the options name; ValueError if they name neither or both."""
     ports = (args.plant_port, args.autopilot_port, args.plant_side_port, args.autopilot_side_port)
     if args.pty:
-        if any(p is not None for p in ports):
-            raise ValueError("--pty relays between pseudo-terminals: no UDP ports with it")
+        if any(p is not None for p in ports) or args.admit:
+            raise ValueError("--pty relays between pseudo-terminals: no UDP ports (nor --admit) with it")
         return PtyEnd(), PtyEnd()
     if any(p is None for p in ports):
         raise ValueError("give --plant-port, --autopilot-port, --plant-side-port and --autopilot-side-port, or --pty")
-    plant_end = UdpEnd(args.plant_side_port, args.plant_port)  # the plant sends here; forwards to the plant go out of it
-    return plant_end, UdpEnd(args.autopilot_side_port, args.autopilot_port)
+    admit = tuple(args.admit)
+    plant_end = UdpEnd(args.plant_side_port, args.plant_port, admit)  # the plant sends here; forwards to it go out of it
+    return plant_end, UdpEnd(args.autopilot_side_port, args.autopilot_port, admit)
 
 
 def main(argv: list[str] | None = None) -> int:

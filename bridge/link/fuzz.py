@@ -238,14 +238,15 @@ def _queued(ports: list[int]) -> int | None:
     return max(q[0] for q in queues if q is not None)
 
 
-def fuzz(targets: dict[str, int], count: int, seed: int, watch: dict[str, int] | None = None) -> dict:
-    """Send `count` datagrams into each of `targets` (role -> port), interleaved; return what
-    was sent. `watch` (role -> port): a socket further on (the receiver behind a proxy)
-    whose queue is kept under QUEUE_LIMIT too and reported."""
+def fuzz(targets: dict[str, int], count: int, seed: int, watch: dict[str, int] | None = None,
+         bind: int = 0) -> dict:
+    """Send `count` datagrams into each of `targets` (role -> port), interleaved, from
+    127.0.0.1:`bind` (0: any port); return what was sent. `watch` (role -> port): a socket
+    further on (the receiver behind a proxy) whose queue is kept under QUEUE_LIMIT too and reported."""
     watch = watch or {}
     queues = {role: [port] + ([watch[role]] if role in watch else []) for role, port in targets.items()}
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    sock.bind((LOOPBACK, 0))
+    sock.bind((LOOPBACK, bind))
     forgers = {role: Forger(role, seed) for role in targets}
     names = {role: list(CATEGORIES[role]) for role in targets}
     sent = {role: {c: 0 for c in CATEGORIES[role]} for role in targets}
@@ -285,12 +286,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--watch", action="append", default=[], metavar="ROLE=PORT",
                    help="also keep this socket's queue short (the receiver behind a proxy); repeatable")
+    p.add_argument("--bind", type=int, default=0, metavar="PORT",
+                   help="send from this port on 127.0.0.1 (a fault proxy's --admit PORT lets it through)")
     args = p.parse_args(argv)
     watch = {role: int(port) for role, _, port in (w.partition("=") for w in args.watch)}
     targets = {role: port for role, port in (("plant", args.plant_port), ("autopilot", args.autopilot_port),
                                              ("gcs", args.gcs_port), ("bridge", args.bridge_port)) if port is not None}
     t0 = time.monotonic()
-    report = fuzz(targets, args.count, args.seed, watch)
+    report = fuzz(targets, args.count, args.seed, watch, args.bind)
     report["seconds"] = time.monotonic() - t0
     print("DONE " + json.dumps(report), flush=True)
     return 0
