@@ -9,7 +9,9 @@ the `.tlog` if one is given.
 
 `listen=False` makes a send-only stream (to msv-bridge): the socket is connected to its one
 endpoint, so the kernel drops whatever anyone else sends; what does arrive is read, counted
-(`ignored_datagrams`) and never handed on, and no peer is learned.
+(`ignored_datagrams`) and never handed on, and no peer is learned. With `sign` (a function
+of a datagram: the run's signer, `bridge.link.wire.Codec.signed_copy`), every frame goes
+out signed by it, so that msv-bridge can take the run's frames only.
 """
 from __future__ import annotations
 
@@ -40,7 +42,8 @@ def parse_endpoint(text: str) -> tuple[str, int]:
 
 class GcsLink:
     def __init__(self, endpoints: list[tuple[str, int]], port: int = 0, tlog: Tlog | None = None,
-                 listen: bool = True):
+                 listen: bool = True, sign=None):
+        self.sign = sign
         self.sock = bind_udp(port)
         self.sock.setblocking(False)
         self.listen = listen
@@ -58,6 +61,8 @@ class GcsLink:
 
     def send(self, frame: bytes, to: tuple[str, int] | None = None) -> None:
         """``frame`` to every destination, or only to ``to`` (a reply)."""
+        if self.sign is not None:
+            frame = self.sign(frame)
         for dest in self.destinations if to is None else (to,):
             try:
                 self.sock.sendto(frame, dest)

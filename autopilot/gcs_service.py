@@ -18,6 +18,7 @@ from autopilot.telemetry import DEFAULT_RATES_HZ, parse_rate
 from autopilot.geodesy import DEFAULT_ORIGIN
 from autopilot.vehicle import AUTO, MODE_NAMES
 from bridge.link.transport import Tlog
+from bridge.link.wire import FEED_LINK_ID, Codec
 
 SERVICE_PERIOD_S = 0.02  # incoming requests are read at least this often
 _MODES = {name: number for number, name in MODE_NAMES.items()}
@@ -89,10 +90,10 @@ def add_arguments(p: argparse.ArgumentParser) -> argparse._ArgumentGroup:
     return g
 
 
-def build(args, node, key: bytes | None) -> GcsService | None:
+def build(args, node, key: bytes | None, feed_key: bytes | None = None) -> GcsService | None:
     """The service the options ask for (None with --no-gcs and no --bridge), the --params file
-    loaded into the node's parameters first; OSError if a port cannot be bound, ValueError for
-    a bad file."""
+    loaded into the node's parameters first; `feed_key` signs the stream to msv-bridge (on
+    FEED_LINK_ID). OSError if a port cannot be bound, ValueError for a bad file."""
     if args.params is not None and args.params.exists():
         node.parameters.load(args.params)
         node.apply_parameters(rebuild_networks=True)
@@ -101,8 +102,17 @@ def build(args, node, key: bytes | None) -> GcsService | None:
     rates = dict(DEFAULT_RATES_HZ, **dict(args.gcs_rate))
     tlog = Tlog(args.gcs_tlog) if args.gcs_tlog else None
     link = None if args.no_gcs else GcsLink(args.gcs or [DEFAULT_ENDPOINT], args.gcs_port, tlog)
-    feed = GcsLink([args.bridge], 0, tlog if link is None else None, listen=False) if args.bridge else None
+    feed = GcsLink([args.bridge], 0, tlog if link is None else None, listen=False,
+                   sign=_signer(feed_key)) if args.bridge else None
     return GcsService(GroundStation(node, args.origin, rates, key, args.params), link, feed)
+
+
+def _signer(key: bytes | None):
+    if key is None:
+        return None
+    codec = Codec(0, 0)  # each frame keeps its own ids; this end only signs
+    codec.sign(key, link_id=FEED_LINK_ID)
+    return codec.signed_copy
 
 
 def start_state(args) -> dict:

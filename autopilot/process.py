@@ -13,7 +13,8 @@ Ground-station link (autopilot.gcs_service, docs/ground-station.md): by default 
 also speaks MAVLink to UDP 127.0.0.1:14550 as a vehicle; it is served between telemetry
 samples when a stream is due and at least every 20 ms (the loop wakes for it). With
 --signing-key both links are signed; --link-key signs the plant link alone (`msv-hil run`
-gives it a fresh key per run).
+gives it a fresh key per run); the --bridge stream is signed with --bridge-key, by default
+the plant link's key, so msv-bridge with that key takes the run's frames only.
 
 Only the peer gets in: the link's socket is connected to the plant's port (the kernel
 drops every other sender's datagrams) and, signed, frames without the key are refused;
@@ -130,6 +131,8 @@ def parser() -> argparse.ArgumentParser:
     add_signing_key(gcs_service.add_arguments(p), "(64 hex digits or a passphrase); the plant needs the same one")
     p.add_argument("--link-key", metavar="FILE", help="sign the plant link alone with this key file "
                    "(instead of --signing-key's; the plant's --signing-key must be the same)")
+    p.add_argument("--bridge-key", metavar="FILE", help="sign the --bridge stream with this key file (msv-bridge's "
+                   "--signing-key), whatever the link; default: the plant link's key")
     return p
 
 
@@ -139,13 +142,14 @@ def main(argv: list[str] | None = None) -> int:
     try:
         sc, key = inputs(args)
         link_key = load_signing_key(args.link_key) if args.link_key else key
+        bridge_key = load_signing_key(args.bridge_key) if args.bridge_key else link_key
         link = open_link(args.link, args.port, args.plant_port)
     except (OSError, ValueError) as exc:
         return refuse("msv-autopilot", exc)
     node = AutopilotNode(sc, args.controller, lockstep=args.clock == "lockstep", system_id=args.system_id,
                          **gcs_service.start_state(args))
     try:
-        gcs = gcs_service.build(args, node, key)
+        gcs = gcs_service.build(args, node, key, bridge_key)
     except (OSError, ValueError) as exc:
         link.close()
         return refuse("msv-autopilot", exc)

@@ -6,7 +6,8 @@ a stop signal (`Children`); each child also dies with it however it ends, kill -
 included (`bridge.stopping.die_with_launcher`). Children run in process groups of
 their own: a terminal's Ctrl-C reaches the launcher alone, which then stops them. Each
 run's UDP plant links are signed with a fresh random key (`bridge.link.wire.run_key`),
-removed when the run ends.
+removed when the run ends; so are, whatever the link, the plant's tap and the autopilot's
+stream to msv-bridge, which takes only frames signed with it.
 
 With `telemetry` (as `msv-hil run` asks by default) it first starts `msv-bridge` (listening on a free
 tcp/127.0.0.1 port, plus the endpoints of `Telemetry.listen` / `connect` and the user's
@@ -189,15 +190,16 @@ class Telemetry:
 
 
 def start_telemetry(kids: Children, out: Path, sc: Scenario, clock: str, tel: Telemetry,
-                    vessels: int = 1) -> tuple[subprocess.Popen, subprocess.Popen, int]:
-    """msv-bridge (publishing system ids 1..vessels) and one msv-log on a free loopback
-    endpoint (and the view, if asked); returns the bridge, the logger and the bridge's UDP port."""
+                    vessels: int = 1, key: Path | None = None) -> tuple[subprocess.Popen, subprocess.Popen, int]:
+    """msv-bridge (publishing system ids 1..vessels, and with `key` only frames signed with
+    it) and one msv-log on a free loopback endpoint (and the view, if asked); returns the
+    bridge, the logger and the bridge's UDP port."""
     endpoint = loopback(free_tcp_ports(1)[0])
     (out / "telemetry").mkdir(parents=True, exist_ok=True)
     prefix = ["--key-prefix", tel.key_prefix]
     extra = [a for e in tel.listen for a in ("--listen", e)] + [a for e in tel.connect for a in ("--connect", e)]
     bridge = kids.start(["bridge.telemetry.publisher", "--listen", endpoint, *extra, *prefix, "--await-loggers", "1",
-                         "--system-ids", f"1-{vessels}",
+                         "--system-ids", f"1-{vessels}", *(("--signing-key", str(key)) if key else ()),
                          "--stats", str(out / "telemetry" / "bridge.json")])
     zenoh_line = wait_line(bridge, "ZENOH")
     tap_port = wait_ready(bridge, "msv-bridge")
@@ -355,9 +357,10 @@ def run(sc: Scenario, controller: str, clock: str, out: Path,
         tap = ()
         gcs_args = [a for e in endpoints for a in ("--gcs", e)] or ["--no-gcs"]
         if telemetry:  # the plant taps its link to the bridge; the autopilot's ground-station streams go there too
-            bridge, logger, tap_port = start_telemetry(kids, out, sc, clock, telemetry, vessels)
-            tap = ("--tap", str(tap_port))
-            gcs_args += ["--bridge", f"{LOOPBACK}:{tap_port}"]  # send-only: it takes no command
+            bridge, logger, tap_port = start_telemetry(kids, out, sc, clock, telemetry, vessels, key)
+            # the tap and the bridge stream are signed with the run key whatever the link: the bridge takes no other
+            tap = ("--tap", str(tap_port), "--tap-key", str(key))
+            gcs_args += ["--bridge", f"{LOOPBACK}:{tap_port}", "--bridge-key", str(key)]  # send-only: takes no command
         fleet = [Vessel(k, vessel_dir(out, k)) for k in range(1, vessels + 1)]
         ports = iter(free_udp_ports(4 * vessels if faults is not None else 2 * vessels))  # all distinct
         for v in fleet:  # every proxy at once, then every autopilot, then each awaited

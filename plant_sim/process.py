@@ -25,7 +25,8 @@ status 3 and one line saying what the plant holds and what arrived.
 Telemetry tap (`--tap PORT`, for msv-bridge): a copy of every telemetry frame sent, of
 every set-point frame applied (that frame alone, not the rest of its datagram) and a
 STATUSTEXT at each watchdog change go to 127.0.0.1:PORT without ever waiting (failed
-copies are counted in plant.json).
+copies are counted in plant.json); signed with `--tap-key` (default: `--signing-key`), so
+that msv-bridge with that key takes the run's frames only.
 
 On exit it writes its records (`plant.npz`, `plant_setpoints.npz`, `plant.json`) to --out;
 `plant.json` says whether the run completed. Exit status: 0 when every sample ran, 128 +
@@ -48,7 +49,7 @@ from bridge.link.endpoints import open_link, resend_after
 from bridge.link.transport import Tap, Tlog, frames_of
 from bridge.process_common import add_link, add_signing_key, add_system_id, go_live, inputs, refuse, seconds
 from bridge.stopping import die_with_launcher, finishing, peak_rss_kib, saved
-from bridge.link.wire import mavlink, usec
+from bridge.link.wire import load_signing_key, mavlink, usec
 from plant_sim.node import PlantNode
 
 RESEND_S = 0.05  # lockstep: resend telemetry when no acknowledgement came for this long (longer on a slow line)
@@ -241,6 +242,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--watchdog-timeout", type=seconds, help="override link.watchdog_timeout (s)")
     p.add_argument("--tap", type=int, metavar="PORT", help="copy telemetry, set-points and watchdog changes to "
                    "UDP 127.0.0.1:PORT (msv-bridge), never waiting")
+    p.add_argument("--tap-key", metavar="FILE", help="sign every copy to the tap with this key file (msv-bridge's "
+                   "--signing-key), whatever the link; default: the --signing-key")
     add_system_id(p)
     add_signing_key(p, "(as msv-autopilot's): sign what is sent, refuse what is not signed with it")
     return p
@@ -253,10 +256,11 @@ def main(argv: list[str] | None = None) -> int:
         sc, key = inputs(args)
         if args.tap is not None and not 1 <= args.tap <= 65535:
             raise ValueError(f"--tap {args.tap}: must be a UDP port 1..65535")
+        tap_key = load_signing_key(args.tap_key) if args.tap_key else key
         link = open_link(args.link, args.port, args.autopilot_port, Tlog(args.tlog) if args.tlog else None)
     except (OSError, ValueError) as exc:
         return refuse("msv-plant", exc)
-    tap = Tap(args.tap, args.system_id) if args.tap else None
+    tap = Tap(args.tap, args.system_id, tap_key) if args.tap else None
     node = PlantNode(sc, args.system_id)
     if key is not None:
         node.codec.sign(key)

@@ -1,12 +1,15 @@
 """The fault proxy takes datagrams from its two peers only: a hostile local process
 (tests/hostile.py) flooding both of its ports gets nothing forwarded and nothing counted;
-`--admit PORT` lets one more sender in (the fuzzer of tests/test_fuzz.py), filtered."""
+`--admit PORT` lets one more sender in (the fuzzer of tests/test_fuzz.py), filtered.
+Line noise (`--ber`) costs the damaged frames only."""
 from __future__ import annotations
 
 import json
 import socket
 
+from bridge.link.faultproxy import Direction, Faults
 from bridge.link.transport import LOOPBACK, UdpLink, free_udp_ports
+from bridge.link.wire import AUTOPILOT_COMPONENT, PLANT_COMPONENT, Codec
 from tests.procs import Procs
 
 N = 200
@@ -70,3 +73,40 @@ def test_an_admitted_port_gets_in_and_any_other_is_dropped_and_counted(tmp_path)
         s.close()
     stats = json.loads((tmp_path / "faults.json").read_text())
     assert stats["plant_to_autopilot"]["received"] == 4 and stats["plant_to_autopilot"]["foreign"] == 1
+
+
+def test_line_noise_flips_bits_at_the_rate_asked_seeded():
+    faults = Faults(ber=1e-4, seed=5)
+    a, b = Direction(faults, "x"), Direction(faults, "x")
+    data = bytes(1250)  # 10,000 bits
+    noisy = [a.noise(data) for _ in range(100)]
+    assert noisy == [b.noise(data) for _ in range(100)]  # seeded
+    flipped = sum(bin(x).count("1") for d in noisy for x in d)
+    assert flipped == a.counts["bits flipped"] and 70 <= flipped <= 130  # 100 expected (1e6 bits)
+    assert a.counts["corrupted"] == sum(d != data for d in noisy)
+    assert Direction(Faults(), "x").noise(data) is data
+
+
+def test_a_noisy_signed_link_loses_the_damaged_frames_only(tmp_path):
+    """Line noise at 2e-4 (a flipped bit in about one 258-byte datagram in three): every damaged
+    datagram is refused, every intact one taken; before the signing fix one flipped bit
+    in a timestamp locked the stream out for good."""
+    key = bytes(range(32))
+    with Procs() as procs:
+        proxy, plant, ap = _proxy(procs, tmp_path, "--ber", "2e-4", "--seed", "2")
+        tx, rx = Codec(1, PLANT_COMPONENT), Codec(1, AUTOPILOT_COMPONENT, v2_only=True)
+        tx.sign(key)
+        rx.sign(key)
+        taken, n = 0, 1000
+        for i in range(n):
+            plant.send(tx.odometry(1000 * i, (1.0, 2.0, 0.5, 0.3, 0.0, 0.1)))
+            data = ap.recv(10.0)
+            assert data is not None
+            taken += len(rx.decode(data))
+        proxy.stop()
+    plant.close()
+    ap.close()
+    corrupted = json.loads((tmp_path / "faults.json").read_text())["plant_to_autopilot"]["corrupted"]
+    assert 100 <= corrupted <= n - 100
+    assert taken == n - corrupted
+    assert sum(rx.rejected.values()) == corrupted

@@ -14,7 +14,10 @@ per direction from a generator seeded with `--seed`:
 - delay: each datagram waits `delay_ms` plus a uniform 0..`jitter_ms`;
 - duplicate: with probability `duplicate` a second copy follows 0..1 ms later;
 - reorder: with probability `reorder` a datagram is held `reorder_ms` longer, so the
-  ones after it overtake it.
+  ones after it overtake it;
+- ber: line noise, each bit of each copy forwarded flipped with probability `ber`
+  (independent bit errors; the frame's CRC catches them in header and payload, the
+  signature in a signed frame's signature block).
 
 - baud: with `baud` > 0 each direction is a serial line at that rate after the faults
   above (bridge.link.serialline: 10 bits a byte for 8N1, a FIFO that sends the bytes at the
@@ -36,6 +39,7 @@ import argparse
 import dataclasses
 import heapq
 import json
+import math
 import os
 import random
 import signal
@@ -65,6 +69,8 @@ class Faults:
     reorder: float = dataclasses.field(default=0.0, metadata={
         "help": "probability a datagram is held back reorder_ms"})
     reorder_ms: float = dataclasses.field(default=20.0, metadata={"help": "hold-back of a reordered datagram (ms)"})
+    ber: float = dataclasses.field(default=0.0, metadata={
+        "help": "bit-error rate: each bit of each datagram flipped with this probability (line noise)"})
     baud: int = dataclasses.field(default=0, metadata={
         "help": "serial line rate, 8N1: 10 bits a byte (0: no line model)"})
     buffer_bytes: int = dataclasses.field(default=0, metadata={
@@ -75,6 +81,8 @@ class Faults:
         for name in ("loss", "duplicate", "reorder"):
             if not 0.0 <= getattr(self, name) < 1.0:
                 raise ValueError(f"{name} must be in 0..1 (1 excluded), got {getattr(self, name)!r}")
+        if not 0.0 <= self.ber <= 0.01:
+            raise ValueError(f"ber must be in 0..0.01, got {self.ber!r}")
         if self.burst < 1.0:
             raise ValueError(f"burst is a mean run length >= 1, got {self.burst!r}")
         for name in ("delay_ms", "jitter_ms", "reorder_ms"):
@@ -123,6 +131,23 @@ class Direction:
             self.counts["duplicated"] += 1
             out.append(t + rng.uniform(0.0, 1e-3))
         return out
+
+    def noise(self, data: bytes) -> bytes:
+        """`data` with each bit flipped with probability `ber` (independently: the gaps
+        between flipped bits are geometric), counted in `corrupted` and `bits flipped`."""
+        if not self.f.ber:
+            return data
+        n, log_keep = 8 * len(data), math.log1p(-self.f.ber)
+        bit = int(math.log(1.0 - self.rng.random()) / log_keep)
+        if bit >= n:
+            return data
+        out = bytearray(data)
+        while bit < n:
+            out[bit >> 3] ^= 1 << (bit & 7)
+            self.counts["bits flipped"] += 1
+            bit += 1 + int(math.log(1.0 - self.rng.random()) / log_keep)
+        self.counts["corrupted"] += 1
+        return bytes(out)
 
 
 class UdpEnd:
@@ -215,8 +240,8 @@ class Proxy:
                 if data is None:
                     continue
                 direction, line, out = self.routes[end]
-                for t in direction.releases(now):
-                    self._push(t, False, out, data, direction, line)
+                for t in direction.releases(now):  # each copy its own noise
+                    self._push(t, False, out, direction.noise(data), direction, line)
 
     def _push(self, t: float, on_line: bool, end, data: bytes, direction: Direction, line: Line | None) -> None:
         self.n += 1

@@ -18,20 +18,18 @@ why a datagram was rejected. The field meanings stay in `bridge.link.wire`.
 """
 from __future__ import annotations
 
-import hashlib
 import struct
 from itertools import accumulate
 
 from fastcrc.crc16 import mcrf4xx
-from pymavlink.dialects.v20.common import MAVLink_header
+from pymavlink.dialects.v20.common import MAVLink_header, mavlink_map
 
-from bridge.link.signing import SIGNATURE_LEN, accept, authentic, fresh, stream_stamp
+from bridge.link.signing import SIGNATURE_LEN, accept, authentic, fresh, signed, stream_stamp
 
 MAGIC_V2 = 0xFD
 HEADER_LEN = 10
 CRC_LEN = 2
 SIGNED = 0x01  # incompat flag of a signed frame
-_STAMP = struct.Struct("<BQ")  # link id and timestamp; the timestamp's top two bytes are cut off
 HEADER = struct.Struct("<BBBBBBBHB")  # magic, len, incompat, compat, seq, sys, comp, id low 16, id high 8
 _CRC = struct.Struct("<H")
 
@@ -90,16 +88,11 @@ class Frames:
     def _frame(self, kind: _Kind, seq: int, body: bytes) -> bytes:
         mav = self.mav
         signing = mav.signing
-        signed = signing.sign_outgoing
-        head = HEADER.pack(MAGIC_V2, len(body), SIGNED if signed else 0, 0, seq, mav.srcSystem, mav.srcComponent,
+        head = HEADER.pack(MAGIC_V2, len(body), SIGNED if signing.sign_outgoing else 0, 0, seq, mav.srcSystem, mav.srcComponent,
                             kind.id & 0xFFFF, kind.id >> 16)
         frame = head + body
         frame += _CRC.pack(mcrf4xx(frame[1:] + kind.crc_extra))
-        if not signed:
-            return frame
-        frame += _STAMP.pack(signing.link_id, signing.timestamp)[:7]  # as pymavlink's sign_packet
-        signing.timestamp += 1
-        return frame + hashlib.sha256(signing.secret_key + frame).digest()[:6]
+        return signed(signing, frame) if signing.sign_outgoing else frame
 
     def parse(self, datagram: bytes) -> list | None:
         """The messages of a datagram made only of whole, valid frames of our kinds, each
@@ -146,3 +139,31 @@ class Frames:
         if seen:
             signing.goodsig_count += len(out)
         return out
+
+
+def split(datagram: bytes) -> list[bytes] | None:
+    """The MAVLink 2 frames a datagram is made of, cut at their headers' lengths; None if it
+    is not a run of whole MAVLink 2 frames (nothing is checked but magic and lengths)."""
+    out, pos, end = [], 0, len(datagram)
+    while pos < end:
+        if datagram[pos] != MAGIC_V2 or end - pos < HEADER_LEN + CRC_LEN:
+            return None
+        stop = pos + HEADER_LEN + datagram[pos + 1] + CRC_LEN + (SIGNATURE_LEN if datagram[pos + 2] & SIGNED else 0)
+        if stop > end:
+            return None
+        out.append(datagram[pos:stop])
+        pos = stop
+    return out
+
+
+def sign_frame(state, frame: bytes) -> bytes:
+    """A whole MAVLink 2 frame as it is if signed, else signed with `state` (pymavlink's
+    MAVLinkSigning: key, link id, timestamp): the signed flag set, the CRC made afresh over
+    it (with the message's CRC extra, from pymavlink's map), the signature block appended.
+    KeyError for a message id pymavlink does not know."""
+    if frame[2] & SIGNED:
+        return frame
+    stop = len(frame) - CRC_LEN
+    head = frame[:2] + bytes((frame[2] | SIGNED,)) + frame[3:stop]
+    msgid = frame[7] | frame[8] << 8 | frame[9] << 16
+    return signed(state, head + _CRC.pack(mcrf4xx(head[1:] + bytes((mavlink_map[msgid].crc_extra,)))))

@@ -21,9 +21,19 @@ one end's signing state, shared by pymavlink's packing and ours.
 from __future__ import annotations
 
 import hashlib
+import struct
 
 SIGNATURE_LEN = 13  # link id (1), timestamp (6), signature (6)
 NEW_STREAM_WINDOW = 6_000_000  # a new stream may start up to one minute (10 us units) behind our timestamp
+_STAMP = struct.Struct("<BQ")  # link id and timestamp; the timestamp's top two bytes are cut off
+
+
+def signed(state, frame: bytes) -> bytes:
+    """`frame` (its header's signed flag set, its CRC over that) with the signature block of
+    `state`'s key, link id and timestamp, which then advances (as pymavlink's sign_packet)."""
+    frame += _STAMP.pack(state.link_id, state.timestamp)[:7]
+    state.timestamp += 1
+    return frame + hashlib.sha256(state.secret_key + frame).digest()[:6]
 
 
 def stream_stamp(frame, sysid: int, compid: int) -> tuple[tuple[int, int, int], int]:

@@ -18,7 +18,7 @@ from collections import Counter, deque
 from pathlib import Path
 
 from bridge.link.wire import (MSG_GNSS, MSG_HEARTBEAT, MSG_ODOMETRY, MSG_SENSORS, MSG_SETPOINT, MSG_STEP_ACK,
-                               PLANT_COMPONENT, Codec)
+                               PLANT_COMPONENT, TAP_LINK_ID, Codec)
 
 LOOPBACK = "127.0.0.1"
 KINDS = {MSG_ODOMETRY: "telemetry", MSG_SENSORS: "telemetry", MSG_GNSS: "gnss", MSG_SETPOINT: "setpoint",
@@ -279,18 +279,27 @@ class Tap:
     telemetry bridge); a copy that cannot be sent is counted in `errors`, never raised.
     With `system_id`, each copy ends with a SYSTEM_TIME frame of that system (its own
     sequence numbers, not the link's) holding the wall clock at sending, so a subscriber
-    can measure the latency from the plant."""
+    can measure the latency from the plant. With `key` (the run's), every copy goes out
+    signed: frames the link signed as they are, the others (an unsigned link's, the stamp)
+    signed by the tap on its own link id (TAP_LINK_ID), so msv-bridge can take the run's
+    frames only."""
 
-    def __init__(self, port: int, system_id: int | None = None):
+    def __init__(self, port: int, system_id: int | None = None, key: bytes | None = None):
         self.sock = bind_udp(0)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 1 << 21)  # bursts wait here, not in the loop
         self.sock.setblocking(False)
         self.dest = (LOOPBACK, port)
-        self.stamp = Codec(system_id, PLANT_COMPONENT).wall_clock if system_id is not None else None
+        codec = Codec(system_id or 0, PLANT_COMPONENT)
+        if key is not None:
+            codec.sign(key, link_id=TAP_LINK_ID)
+        self.stamp = codec.wall_clock if system_id is not None else None
+        self.signed_copy = codec.signed_copy if key is not None else None
         self.sent = 0
         self.errors: Counter[str] = Counter()
 
     def send(self, datagram: bytes) -> None:
+        if self.signed_copy is not None:
+            datagram = self.signed_copy(datagram)
         if self.stamp is not None:
             datagram += self.stamp(time.time())
         try:

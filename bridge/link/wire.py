@@ -40,7 +40,7 @@ from pymavlink.dialects.v20 import common as mavlink  # noqa: E402  (dialect aft
 
 from autopilot.geodesy import to_global, to_local  # noqa: E402
 from autopilot.modes import MODE_NAMES  # noqa: E402
-from bridge.link.frames import SIGNED, Frames  # noqa: E402
+from bridge.link.frames import SIGNED, Frames, sign_frame, split  # noqa: E402
 from bridge.link import signing as _signing  # noqa: E402
 
 VESSEL_SYSTEM_ID = 1
@@ -71,6 +71,10 @@ MAG_HORIZONTAL_GAUSS = 0.15  # horizontal earth field about Trondheim (WMM: abou
 GNSS_FIX_TYPES = {"rtk": mavlink.GPS_FIX_TYPE_RTK_FIXED, "standard": mavlink.GPS_FIX_TYPE_3D_FIX}
 _NO_FIX = mavlink.GPS_FIX_TYPE_NO_FIX
 MSG_STATUSTEXT = mavlink.MAVLINK_MSG_ID_STATUSTEXT
+# signing link ids, one stream per (link id, system, component): each signer its own
+LINK_ID = 0  # the plant-autopilot link
+TAP_LINK_ID = 1  # the plant's tap to msv-bridge (its stamps, and what it signs of its copies)
+FEED_LINK_ID = 2  # the autopilot's send-only stream to msv-bridge
 STATUSTEXT_LEN = 50  # characters in one STATUSTEXT frame
 
 
@@ -246,16 +250,29 @@ class Codec:
         self.mav.seq = (self.mav.seq + 1) % 256
         return frame
 
-    def sign(self, key: bytes, allow_unsigned: frozenset[int] = frozenset()) -> None:
-        """MAVLink 2 signing: sign every frame sent; accept only frames signed with `key`,
-        except unsigned ones whose message id is in `allow_unsigned`. Refused frames are
-        counted in `rejected` as "bad signature" (unsigned or wrongly signed)."""
+    def sign(self, key: bytes, allow_unsigned: frozenset[int] = frozenset(), link_id: int = LINK_ID) -> None:
+        """MAVLink 2 signing: sign every frame sent (on `link_id`); accept only frames signed
+        with `key`, except unsigned ones whose message id is in `allow_unsigned`. Refused
+        frames are counted in `rejected` as "bad signature" (unsigned or wrongly signed)."""
         signing = self.mav.signing
         signing.secret_key = key
         signing.sign_outgoing = True
-        signing.link_id = 0
+        signing.link_id = link_id
         signing.timestamp = int((time.time() - SIGNING_EPOCH_S) * 1e5)  # 10 us units, as mavutil does
         signing.allow_unsigned_callback = (lambda mav, msg_id: msg_id in allow_unsigned) if allow_unsigned else None
+
+    def signed_copy(self, datagram: bytes) -> bytes:
+        """`datagram` with each of its unsigned frames signed by this end (its key, link id
+        and timestamp), its signed ones as they are: a copy for a listener that takes only
+        signed frames (the tap's and the autopilot's streams to msv-bridge). A datagram that
+        is not a run of whole frames is returned as it is (the listener refuses it)."""
+        frames = split(datagram)
+        if frames is None:
+            return datagram
+        try:
+            return b"".join(sign_frame(self.mav.signing, f) for f in frames)
+        except KeyError:  # a message id pymavlink does not know: not ours to sign
+            return datagram
 
     def statustext(self, text: str, severity: int) -> bytes:
         """STATUSTEXT (a state change said in words), cut to the frame's 50 characters."""

@@ -13,7 +13,11 @@ frame under `<prefix>-raw/<system_id>/<MESSAGE>`. A queryable answers gets on
 second, and once more at exit, its counters go out under `<prefix>-bridge/<name>/stats`;
 at exit each vessel's final manifest too. With `--system-ids` (the launcher gives its run's,
 1..N) it publishes only those vessels' frames and counts the rest (`refused`: `not a vessel
-of this run`). docs/telemetry.md is the contract.
+of this run`). With `--signing-key FILE` (the launcher gives the run key, which the plant's
+tap and the autopilot's stream sign with) it takes only frames signed with that key, by
+the MAVLink 2 signing rules (`bridge.link.signing`); any other frame, unsigned or signed
+with another key, is counted (`rejected`: `bad signature`) and never published.
+docs/telemetry.md is the contract.
 """
 from __future__ import annotations
 
@@ -31,7 +35,7 @@ import zenoh
 from bridge.config import ConfigError
 from bridge.link.transport import bind_udp
 from bridge.stopping import die_with_launcher, event_on_signals, peak_rss_kib
-from bridge.link.wire import Codec, telemetry_sample, wall_clock
+from bridge.link.wire import Codec, load_signing_key, telemetry_sample, wall_clock
 from bridge.telemetry.session import (DEFAULT_PREFIX, add_options, concrete_key, listen_endpoints,
                                        open_session, prefix_keys, session_config)
 
@@ -77,7 +81,7 @@ class TelemetryBridge:
     """Decodes datagrams and publishes their frames; answers queries with the latest samples."""
 
     def __init__(self, session: zenoh.Session, name: str = "main", raw: bool = False, prefix: str = DEFAULT_PREFIX,
-                 endpoints: list[str] = (), system_ids: frozenset[int] | None = None):
+                 endpoints: list[str] = (), system_ids: frozenset[int] | None = None, key: bytes | None = None):
         self.session = session
         self.system_ids = system_ids  # None: every vessel
         self.raw = raw
@@ -87,6 +91,8 @@ class TelemetryBridge:
         self.endpoints = list(endpoints)
         self.stats_key = f"{self.keys.bridge}/{name}/stats"
         self.codec = Codec(0, 0)  # decoding only
+        if key is not None:
+            self.codec.sign(key)  # only frames signed with the key get through decode
         self.latest: dict[str, bytes] = {}
         self.seq: Counter[str] = Counter()  # next sequence number per key = samples published
         self.refused: Counter[str] = Counter()  # valid frames not published, by cause
@@ -245,6 +251,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--stats", help="write the final counters to this JSON file")
     p.add_argument("--system-ids", type=system_ids, metavar="IDS",
                    help="publish only these vessels (e.g. 1-3 or 1,4,7; 1..254); default: every vessel")
+    p.add_argument("--signing-key", metavar="FILE",
+                   help="publish only frames signed with this MAVLink 2 key file (the run's: msv-hil run gives it); "
+                        "default: every frame")
     add_options(p)
     return p
 
@@ -260,8 +269,9 @@ def main(argv: list[str] | None = None) -> int:
             print(f"msv-bridge: {option} {value!r} cannot be part of a zenoh key", file=sys.stderr)
             return 2
     try:
+        key = load_signing_key(args.signing_key) if args.signing_key else None
         sock = bind_udp(args.port, rcvbuf=1 << 21)
-    except OSError as exc:
+    except (OSError, ValueError) as exc:
         print(f"msv-bridge: {exc}", file=sys.stderr)
         return 2
     try:
@@ -276,7 +286,7 @@ def main(argv: list[str] | None = None) -> int:
     queue = DropOldestQueue(args.queue)
     receiver = threading.Thread(target=receive, args=(sock, queue, stopping), daemon=True)
     try:
-        bridge = TelemetryBridge(session, args.name, args.raw, args.key_prefix, endpoints, args.system_ids)
+        bridge = TelemetryBridge(session, args.name, args.raw, args.key_prefix, endpoints, args.system_ids, key)
         receiver.start()
         print(f"ZENOH {json.dumps(endpoints)}", flush=True)
         print(f"READY {sock.getsockname()[1]}", flush=True)
