@@ -112,7 +112,9 @@ def _signer(key: bytes | None):
         return None
     codec = Codec(0, 0)  # each frame keeps its own ids; this end only signs
     codec.sign(key, link_id=FEED_LINK_ID)
-    return codec.signed_copy
+    # signed afresh even if the ground-station link signed it (--signing-key): that signer's
+    # timestamps are not this stream's, and its stream (link id 0) is the plant link's
+    return lambda frame: codec.signed_copy(frame, again=True)
 
 
 def start_state(args) -> dict:

@@ -185,3 +185,30 @@ def test_the_plant_process_survives_a_poisoned_frame_and_a_restarted_autopilot(t
     info = json.loads((tmp_path / "plant" / "plant.json").read_text())["plant"]
     assert info["rejected"] == {"bad signature": 1}
     assert info["setpoints_applied"] == 10
+
+
+def test_a_signed_copy_verifies_on_its_own_stream():
+    """The tap's and the bridge stream's signer: unsigned frames signed (flag set, CRC
+    afresh), signed ones kept, or with `again` signed afresh on the signer's link id."""
+    from bridge.link.wire import FEED_LINK_ID, TAP_LINK_ID
+    link = Codec(1, PLANT_COMPONENT)
+    link.sign(KEY)
+    tap = Codec(1, PLANT_COMPONENT)
+    tap.sign(KEY, link_id=TAP_LINK_ID)
+    feed = Codec(0, 0)
+    feed.sign(KEY, link_id=FEED_LINK_ID)
+    rx = Codec(0, 0)
+    rx.sign(KEY)
+    unsigned = Codec(1, AUTOPILOT_COMPONENT)
+    hb = unsigned.heartbeat(mavlink.MAV_TYPE_SURFACE_BOAT, mavlink.MAV_AUTOPILOT_GENERIC)
+    tel = link.odometry(5, (1.0, 2.0, 0.5, 0.3, 0.0, 0.1))
+    copy = tap.signed_copy(tel + Codec(1, PLANT_COMPONENT).statustext("WATCHDOG", 2))
+    assert copy.startswith(tel)  # the link's signed frame as it was
+    assert [m.get_type() for m in rx.decode(copy)] == ["ODOMETRY", "STATUSTEXT"]
+    again = feed.signed_copy(link.odometry(6, (1.0, 2.0, 0.5, 0.3, 0.0, 0.1)), again=True)
+    assert again[-13] == FEED_LINK_ID
+    assert [m.get_type() for m in rx.decode(again) + rx.decode(feed.signed_copy(hb))] == ["ODOMETRY", "HEARTBEAT"]
+    assert rx.rejected == {}
+    assert set(rx.mav.signing.stream_timestamps) == {(0, 1, 197), (TAP_LINK_ID, 1, 197), (FEED_LINK_ID, 1, 197),
+                                                     (FEED_LINK_ID, 1, 1)}
+    assert tap.signed_copy(b"\x01\x02") == b"\x01\x02"  # not frames: left for the listener to refuse

@@ -156,13 +156,14 @@ def split(datagram: bytes) -> list[bytes] | None:
     return out
 
 
-def sign_frame(state, frame: bytes) -> bytes:
-    """A whole MAVLink 2 frame as it is if signed, else signed with `state` (pymavlink's
-    MAVLinkSigning: key, link id, timestamp): the signed flag set, the CRC made afresh over
-    it (with the message's CRC extra, from pymavlink's map), the signature block appended.
+def sign_frame(state, frame: bytes, again: bool = False) -> bytes:
+    """A whole MAVLink 2 frame signed with `state` (pymavlink's MAVLinkSigning: key, link
+    id, timestamp): if unsigned, its signed flag set, its CRC made afresh over it (with the
+    message's CRC extra, from pymavlink's map) and the signature block appended; if signed
+    already, as it is, or with `again` its signature block replaced by this signer's.
     KeyError for a message id pymavlink does not know."""
     if frame[2] & SIGNED:
-        return frame
+        return signed(state, frame[:-SIGNATURE_LEN]) if again else frame
     stop = len(frame) - CRC_LEN
     head = frame[:2] + bytes((frame[2] | SIGNED,)) + frame[3:stop]
     msgid = frame[7] | frame[8] << 8 | frame[9] << 16

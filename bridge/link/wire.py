@@ -261,16 +261,17 @@ class Codec:
         signing.timestamp = int((time.time() - SIGNING_EPOCH_S) * 1e5)  # 10 us units, as mavutil does
         signing.allow_unsigned_callback = (lambda mav, msg_id: msg_id in allow_unsigned) if allow_unsigned else None
 
-    def signed_copy(self, datagram: bytes) -> bytes:
+    def signed_copy(self, datagram: bytes, again: bool = False) -> bytes:
         """`datagram` with each of its unsigned frames signed by this end (its key, link id
-        and timestamp), its signed ones as they are: a copy for a listener that takes only
-        signed frames (the tap's and the autopilot's streams to msv-bridge). A datagram that
-        is not a run of whole frames is returned as it is (the listener refuses it)."""
+        and timestamp), its signed ones as they are (with `again`, signed by this end too):
+        a copy for a listener that takes only signed frames (the tap's and the autopilot's
+        streams to msv-bridge). A datagram that is not a run of whole frames is returned as
+        it is (the listener refuses it)."""
         frames = split(datagram)
         if frames is None:
             return datagram
         try:
-            return b"".join(sign_frame(self.mav.signing, f) for f in frames)
+            return b"".join(sign_frame(self.mav.signing, f, again) for f in frames)
         except KeyError:  # a message id pymavlink does not know: not ours to sign
             return datagram
 
