@@ -37,5 +37,7 @@ def test_a_killed_launchers_key_folder_goes_at_the_next_start_a_running_ones_sta
             assert not os.path.exists(left)
             assert os.path.exists(kept) and mine.exists()
         assert remove_stale_keys(tmp_path) == []  # the running one's is not stale
+        (tmp_path / "msv-hil-key-12345678").mkdir()  # named as before (no pid): not ours to judge
         running.kill9()
         assert [p.name for p in remove_stale_keys(tmp_path)] == [os.path.basename(os.path.dirname(kept))]
+    assert (tmp_path / "msv-hil-key-12345678").is_dir()

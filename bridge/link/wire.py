@@ -379,9 +379,9 @@ def remove_stale_keys(base: str | os.PathLike) -> list[Path]:
     process that reused the id) is kept."""
     removed = []
     for folder in Path(base).glob(KEY_FOLDER_PREFIX + "*"):
-        pid = folder.name[len(KEY_FOLDER_PREFIX):].partition("-")[0]
+        pid, dash, _ = folder.name[len(KEY_FOLDER_PREFIX):].partition("-")  # mkdtemp's part has no dash
         try:
-            if not pid.isdigit() or folder.lstat().st_uid != os.getuid() or _running(int(pid)):
+            if not (dash and pid.isdigit()) or folder.lstat().st_uid != os.getuid() or _running(int(pid)):
                 continue
         except OSError:
             continue
