@@ -4,7 +4,9 @@
         --plant-side-port X --autopilot-side-port Y [--loss 0.2 --burst 3 --delay-ms 5 ...]
 
 The plant sends to X (its `--autopilot-port`), the autopilot to Y (its `--plant-port`);
-the proxy forwards each datagram to the other end after its faults, drawn independently
+X takes datagrams from the plant's port P alone and Y from the autopilot's A alone
+(connected sockets: the kernel drops any other local sender's; `--admit PORT` lets a
+fuzzer's port in too, filtered and counted as `foreign` otherwise). The proxy forwards each datagram to the other end after its faults, drawn independently
 per direction from a generator seeded with `--seed`:
 
 - loss: a datagram is dropped with probability `loss`; with `burst` > 1 the losses come
@@ -12,7 +14,10 @@ per direction from a generator seeded with `--seed`:
 - delay: each datagram waits `delay_ms` plus a uniform 0..`jitter_ms`;
 - duplicate: with probability `duplicate` a second copy follows 0..1 ms later;
 - reorder: with probability `reorder` a datagram is held `reorder_ms` longer, so the
-  ones after it overtake it.
+  ones after it overtake it;
+- ber: line noise, each bit of each copy forwarded flipped with probability `ber`
+  (independent bit errors; the frame's CRC catches them in header and payload, the
+  signature in a signed frame's signature block).
 
 - baud: with `baud` > 0 each direction is a serial line at that rate after the faults
   above (bridge.link.serialline: 10 bits a byte for 8N1, a FIFO that sends the bytes at the
@@ -34,6 +39,7 @@ import argparse
 import dataclasses
 import heapq
 import json
+import math
 import os
 import random
 import signal
@@ -63,6 +69,8 @@ class Faults:
     reorder: float = dataclasses.field(default=0.0, metadata={
         "help": "probability a datagram is held back reorder_ms"})
     reorder_ms: float = dataclasses.field(default=20.0, metadata={"help": "hold-back of a reordered datagram (ms)"})
+    ber: float = dataclasses.field(default=0.0, metadata={
+        "help": "bit-error rate: each bit of each datagram flipped with this probability (line noise)"})
     baud: int = dataclasses.field(default=0, metadata={
         "help": "serial line rate, 8N1: 10 bits a byte (0: no line model)"})
     buffer_bytes: int = dataclasses.field(default=0, metadata={
@@ -73,6 +81,8 @@ class Faults:
         for name in ("loss", "duplicate", "reorder"):
             if not 0.0 <= getattr(self, name) < 1.0:
                 raise ValueError(f"{name} must be in 0..1 (1 excluded), got {getattr(self, name)!r}")
+        if not 0.0 <= self.ber <= 0.01:
+            raise ValueError(f"ber must be in 0..0.01, got {self.ber!r}")
         if self.burst < 1.0:
             raise ValueError(f"burst is a mean run length >= 1, got {self.burst!r}")
         for name in ("delay_ms", "jitter_ms", "reorder_ms"):
@@ -122,19 +132,51 @@ class Direction:
             out.append(t + rng.uniform(0.0, 1e-3))
         return out
 
+    def noise(self, data: bytes) -> bytes:
+        """`data` with each bit flipped with probability `ber` (independently: the gaps
+        between flipped bits are geometric), counted in `corrupted` and `bits flipped`."""
+        if not self.f.ber:
+            return data
+        n, log_keep = 8 * len(data), math.log1p(-self.f.ber)
+        bit = int(math.log(1.0 - self.rng.random()) / log_keep)
+        if bit >= n:
+            return data
+        out = bytearray(data)
+        while bit < n:
+            out[bit >> 3] ^= 1 << (bit & 7)
+            self.counts["bits flipped"] += 1
+            bit += 1 + int(math.log(1.0 - self.rng.random()) / log_keep)
+        self.counts["corrupted"] += 1
+        return bytes(out)
+
 
 class UdpEnd:
-    """A UDP socket on 127.0.0.1 that one process sends to; what the proxy writes goes back to that process."""
+    """A UDP socket on 127.0.0.1 that one process sends to; what the proxy writes goes back
+    to that process. It takes datagrams from that process alone: the socket is connected to
+    it, so the kernel drops every other sender's (as `transport.UdpLink` does). With
+    `admit` (ports on 127.0.0.1), datagrams from those are taken too, and every other
+    sender's is read and dropped here, counted in `foreign`."""
 
-    def __init__(self, port: int, dest_port: int):
+    def __init__(self, port: int, dest_port: int, admit: tuple[int, ...] = ()):
         self.sock = bind_udp(port, rcvbuf=1 << 21)
         self.dest = (LOOPBACK, dest_port)
+        self.admitted = {self.dest, *((LOOPBACK, p) for p in admit)} if admit else None
+        self.foreign = 0
+        if self.admitted is None:
+            self.sock.connect(self.dest)
 
     def fileno(self) -> int:
         return self.sock.fileno()
 
-    def read(self) -> bytes:
-        return self.sock.recv(65535)
+    def read(self) -> bytes | None:
+        """The next datagram; None if it came from a sender this end does not take."""
+        if self.admitted is None:
+            return self.sock.recv(65535)
+        data, source = self.sock.recvfrom(65535)
+        if source not in self.admitted:
+            self.foreign += 1
+            return None
+        return data
 
     def write(self, data: bytes) -> None:
         self.sock.sendto(data, self.dest)
@@ -193,11 +235,13 @@ class Proxy:
             for end in ready:
                 try:
                     data = end.read()
-                except OSError:
+                except OSError:  # ECONNREFUSED: the peer is not up (yet, or again)
+                    continue
+                if data is None:
                     continue
                 direction, line, out = self.routes[end]
-                for t in direction.releases(now):
-                    self._push(t, False, out, data, direction, line)
+                for t in direction.releases(now):  # each copy its own noise
+                    self._push(t, False, out, direction.noise(data), direction, line)
 
     def _push(self, t: float, on_line: bool, end, data: bytes, direction: Direction, line: Line | None) -> None:
         self.n += 1
@@ -206,6 +250,9 @@ class Proxy:
     def stats(self) -> dict:
         (to_autopilot, line_a, _), (to_plant, line_p, _) = self.routes.values()
         out = {"plant_to_autopilot": dict(to_autopilot.counts), "autopilot_to_plant": dict(to_plant.counts)}
+        for name, end in zip(("plant_to_autopilot", "autopilot_to_plant"), self.routes):
+            if getattr(end, "admitted", None) is not None:
+                out[name]["foreign"] = end.foreign
         if line_a is not None:
             out["line"] = {"plant_to_autopilot": line_a.as_dict(), "autopilot_to_plant": line_p.as_dict()}
         return out
@@ -219,6 +266,9 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--autopilot-side-port", type=int, help="port the autopilot sends to")
     p.add_argument("--pty", action="store_true", help="relay between two pseudo-terminals instead of UDP ports")
     p.add_argument("--stats", help="write the counters here (JSON) on exit")
+    p.add_argument("--admit", type=int, action="append", default=[], metavar="PORT",
+                   help="also take datagrams sent from 127.0.0.1:PORT on both sides (a fuzzer standing for the "
+                        "link, tests/test_fuzz.py); repeatable. Without it each side takes its own process's only")
     add_fault_options(p, defaults=True)
     return p
 
@@ -236,13 +286,14 @@ def ends(args: argparse.Namespace) -> tuple:
     """The plant's end and the autopilot's end the options name; ValueError if they name neither or both."""
     ports = (args.plant_port, args.autopilot_port, args.plant_side_port, args.autopilot_side_port)
     if args.pty:
-        if any(p is not None for p in ports):
-            raise ValueError("--pty relays between pseudo-terminals: no UDP ports with it")
+        if any(p is not None for p in ports) or args.admit:
+            raise ValueError("--pty relays between pseudo-terminals: no UDP ports (nor --admit) with it")
         return PtyEnd(), PtyEnd()
     if any(p is None for p in ports):
         raise ValueError("give --plant-port, --autopilot-port, --plant-side-port and --autopilot-side-port, or --pty")
-    plant_end = UdpEnd(args.plant_side_port, args.plant_port)  # the plant sends here; forwards to the plant go out of it
-    return plant_end, UdpEnd(args.autopilot_side_port, args.autopilot_port)
+    admit = tuple(args.admit)
+    plant_end = UdpEnd(args.plant_side_port, args.plant_port, admit)  # the plant sends here; forwards to it go out of it
+    return plant_end, UdpEnd(args.autopilot_side_port, args.autopilot_port, admit)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -7,28 +7,29 @@ thousands of times a second, so `Frames` packs and parses exactly those kinds, t
 the struct layout, the field order, the CRC extra and the trimming rule from
 pymavlink's own message classes, and hands back pymavlink message objects. The bytes
 are identical to pymavlink's (tests/test_frames.py checks on random messages), signed
-ones too: with the pymavlink object's signing key set, frames are signed and checked
-here as pymavlink does (SHA-256 over key, frame, link id and timestamp; timestamps that
-do not grow per stream refused), sharing its signing state, at about 1 us a frame
-instead of pymavlink's 6-11 us. Anything else (other message ids, a datagram that is not
-a run of whole, valid frames, a bad or missing signature) is left to pymavlink, which
-also counts why a datagram was rejected. The field meanings stay in `bridge.link.wire`.
+ones too: with the pymavlink object's signing key set, frames are signed here as
+pymavlink does and checked by the signing rules (`bridge.link.signing`: the signature
+verified, timestamps that do not grow per stream refused, the state moved only by
+frames that pass), sharing its signing state, at about 1 us a frame instead of
+pymavlink's 6-11 us. Anything else (other message ids, a datagram that is not a run of
+whole, valid frames, a bad or missing signature) is left to the codec's pymavlink
+parser (whose signature check is `bridge.link.signing.verify` too), which also counts
+why a datagram was rejected. The field meanings stay in `bridge.link.wire`.
 """
 from __future__ import annotations
 
-import hashlib
 import struct
 from itertools import accumulate
 
 from fastcrc.crc16 import mcrf4xx
-from pymavlink.dialects.v20.common import MAVLink_header
+from pymavlink.dialects.v20.common import MAVLink_header, mavlink_map
+
+from bridge.link.signing import SIGNATURE_LEN, accept, authentic, fresh, signed, stream_stamp
 
 MAGIC_V2 = 0xFD
 HEADER_LEN = 10
 CRC_LEN = 2
 SIGNED = 0x01  # incompat flag of a signed frame
-SIGNATURE_LEN = 13  # link id (1), timestamp (6, 10 us units), signature (6)
-_STAMP = struct.Struct("<BQ")  # link id and timestamp; the timestamp's top two bytes are cut off
 HEADER = struct.Struct("<BBBBBBBHB")  # magic, len, incompat, compat, seq, sys, comp, id low 16, id high 8
 _CRC = struct.Struct("<H")
 
@@ -87,16 +88,11 @@ class Frames:
     def _frame(self, kind: _Kind, seq: int, body: bytes) -> bytes:
         mav = self.mav
         signing = mav.signing
-        signed = signing.sign_outgoing
-        head = HEADER.pack(MAGIC_V2, len(body), SIGNED if signed else 0, 0, seq, mav.srcSystem, mav.srcComponent,
+        head = HEADER.pack(MAGIC_V2, len(body), SIGNED if signing.sign_outgoing else 0, 0, seq, mav.srcSystem, mav.srcComponent,
                             kind.id & 0xFFFF, kind.id >> 16)
         frame = head + body
         frame += _CRC.pack(mcrf4xx(frame[1:] + kind.crc_extra))
-        if not signed:
-            return frame
-        frame += _STAMP.pack(signing.link_id, signing.timestamp)[:7]  # as pymavlink's sign_packet
-        signing.timestamp += 1
-        return frame + hashlib.sha256(signing.secret_key + frame).digest()[:6]
+        return signed(signing, frame) if signing.sign_outgoing else frame
 
     def parse(self, datagram: bytes) -> list | None:
         """The messages of a datagram made only of whole, valid frames of our kinds, each
@@ -124,12 +120,9 @@ class Frames:
             if crc != mcrf4xx(datagram[pos + 1:stop] + kind.crc_extra):
                 return None
             if key is not None:
-                stream = (frame[-13], sysid, compid)
-                stamp = int.from_bytes(frame[-12:-6], "little")
-                last = seen.get(stream, stamps.get(stream))
-                if (last is not None and stamp <= last) or (last is None and stamp + 6_000_000 < signing.timestamp) \
-                        or hashlib.sha256(key + frame[:-6]).digest()[:6] != frame[-6:]:
-                    return None  # replayed, stale or forged (pymavlink's rules): pymavlink counts it
+                stream, stamp = stream_stamp(frame, sysid, compid)
+                if not (fresh(signing, stamp, seen.get(stream, stamps.get(stream))) and authentic(key, frame)):
+                    return None  # replayed, stale or forged: the codec's parser refuses it alone, and counts it
                 seen[stream] = stamp
             m = kind.cls(*kind.fields(datagram[pos + HEADER_LEN:stop]))
             m._msgbuf = bytearray(frame)
@@ -141,8 +134,37 @@ class Frames:
                 m._link_id = frame[-13]
             out.append(m)
             pos = stop + CRC_LEN + tail
+        for stream, stamp in seen.items():  # every frame passed: now they move the state
+            accept(signing, stream, stamp)
         if seen:
-            stamps.update(seen)
-            signing.timestamp = max(signing.timestamp, *seen.values())
             signing.goodsig_count += len(out)
         return out
+
+
+def split(datagram: bytes) -> list[bytes] | None:
+    """The MAVLink 2 frames a datagram is made of, cut at their headers' lengths; None if it
+    is not a run of whole MAVLink 2 frames (nothing is checked but magic and lengths)."""
+    out, pos, end = [], 0, len(datagram)
+    while pos < end:
+        if datagram[pos] != MAGIC_V2 or end - pos < HEADER_LEN + CRC_LEN:
+            return None
+        stop = pos + HEADER_LEN + datagram[pos + 1] + CRC_LEN + (SIGNATURE_LEN if datagram[pos + 2] & SIGNED else 0)
+        if stop > end:
+            return None
+        out.append(datagram[pos:stop])
+        pos = stop
+    return out
+
+
+def sign_frame(state, frame: bytes, again: bool = False) -> bytes:
+    """A whole MAVLink 2 frame signed with `state` (pymavlink's MAVLinkSigning: key, link
+    id, timestamp): if unsigned, its signed flag set, its CRC made afresh over it (with the
+    message's CRC extra, from pymavlink's map) and the signature block appended; if signed
+    already, as it is, or with `again` its signature block replaced by this signer's.
+    KeyError for a message id pymavlink does not know."""
+    if frame[2] & SIGNED:
+        return signed(state, frame[:-SIGNATURE_LEN]) if again else frame
+    stop = len(frame) - CRC_LEN
+    head = frame[:2] + bytes((frame[2] | SIGNED,)) + frame[3:stop]
+    msgid = frame[7] | frame[8] << 8 | frame[9] << 16
+    return signed(state, head + _CRC.pack(mcrf4xx(head[1:] + bytes((mavlink_map[msgid].crc_extra,)))))

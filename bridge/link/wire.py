@@ -28,6 +28,7 @@ import hashlib
 import math
 import os
 import secrets
+import shutil
 import tempfile
 import time
 from collections import Counter
@@ -38,8 +39,9 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402  (dialect after MAVLINK20)
 
 from autopilot.geodesy import to_global, to_local  # noqa: E402
-from autopilot.vehicle import MODE_NAMES  # noqa: E402
-from bridge.link.frames import SIGNED, Frames  # noqa: E402
+from autopilot.modes import MODE_NAMES  # noqa: E402
+from bridge.link.frames import SIGNED, Frames, sign_frame, split  # noqa: E402
+from bridge.link import signing as _signing  # noqa: E402
 
 VESSEL_SYSTEM_ID = 1
 AUTOPILOT_COMPONENT = mavlink.MAV_COMP_ID_AUTOPILOT1  # 1
@@ -69,6 +71,10 @@ MAG_HORIZONTAL_GAUSS = 0.15  # horizontal earth field about Trondheim (WMM: abou
 GNSS_FIX_TYPES = {"rtk": mavlink.GPS_FIX_TYPE_RTK_FIXED, "standard": mavlink.GPS_FIX_TYPE_3D_FIX}
 _NO_FIX = mavlink.GPS_FIX_TYPE_NO_FIX
 MSG_STATUSTEXT = mavlink.MAVLINK_MSG_ID_STATUSTEXT
+# signing link ids, one stream per (link id, system, component): each signer its own
+LINK_ID = 0  # the plant-autopilot link
+TAP_LINK_ID = 1  # the plant's tap to msv-bridge (its stamps, and what it signs of its copies)
+FEED_LINK_ID = 2  # the autopilot's send-only stream to msv-bridge
 STATUSTEXT_LEN = 50  # characters in one STATUSTEXT frame
 
 
@@ -167,6 +173,14 @@ class StepAck:
     last_setpoint_usec: int  # -1: no set-point sent yet
 
 
+class _MAVLink(mavlink.MAVLink):
+    """pymavlink's parser with the signing rules' check (`bridge.link.signing.verify`)
+    instead of its own, which records a frame's timestamp before the signature verifies."""
+
+    def check_signature(self, msgbuf, srcSystem: int, srcComponent: int) -> bool:
+        return _signing.verify(self.signing, msgbuf, srcSystem, srcComponent)
+
+
 class Codec:
     """Encoder and per-datagram decoder for one end of a link.
 
@@ -177,7 +191,7 @@ class Codec:
     """
 
     def __init__(self, system_id: int, component_id: int, fast: bool = True, v2_only: bool = False):
-        self.mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+        self.mav = _MAVLink(None, srcSystem=system_id, srcComponent=component_id)
         self.v2_only = v2_only
         self.mav.robust_parsing = True
         # the per-step frames packed and parsed in one pass; fast=False: all through pymavlink
@@ -236,16 +250,30 @@ class Codec:
         self.mav.seq = (self.mav.seq + 1) % 256
         return frame
 
-    def sign(self, key: bytes, allow_unsigned: frozenset[int] = frozenset()) -> None:
-        """MAVLink 2 signing: sign every frame sent; accept only frames signed with `key`,
-        except unsigned ones whose message id is in `allow_unsigned`. Refused frames are
-        counted in `rejected` as "bad signature" (unsigned or wrongly signed)."""
+    def sign(self, key: bytes, allow_unsigned: frozenset[int] = frozenset(), link_id: int = LINK_ID) -> None:
+        """MAVLink 2 signing: sign every frame sent (on `link_id`); accept only frames signed
+        with `key`, except unsigned ones whose message id is in `allow_unsigned`. Refused
+        frames are counted in `rejected` as "bad signature" (unsigned or wrongly signed)."""
         signing = self.mav.signing
         signing.secret_key = key
         signing.sign_outgoing = True
-        signing.link_id = 0
+        signing.link_id = link_id
         signing.timestamp = int((time.time() - SIGNING_EPOCH_S) * 1e5)  # 10 us units, as mavutil does
         signing.allow_unsigned_callback = (lambda mav, msg_id: msg_id in allow_unsigned) if allow_unsigned else None
+
+    def signed_copy(self, datagram: bytes, again: bool = False) -> bytes:
+        """`datagram` with each of its unsigned frames signed by this end (its key, link id
+        and timestamp), its signed ones as they are (with `again`, signed by this end too):
+        a copy for a listener that takes only signed frames (the tap's and the autopilot's
+        streams to msv-bridge). A datagram that is not a run of whole frames is returned as
+        it is (the listener refuses it)."""
+        frames = split(datagram)
+        if frames is None:
+            return datagram
+        try:
+            return b"".join(sign_frame(self.mav.signing, f, again) for f in frames)
+        except KeyError:  # a message id pymavlink does not know: not ours to sign
+            return datagram
 
     def statustext(self, text: str, severity: int) -> bytes:
         """STATUSTEXT (a state change said in words), cut to the frame's 50 characters."""
@@ -319,14 +347,57 @@ def load_signing_key(path: str | os.PathLike) -> bytes:
     return hashlib.sha256(text.encode()).digest()
 
 
+KEY_FOLDER_PREFIX = "msv-hil-key-"  # then the launcher's pid, a dash and mkdtemp's random part
+
+
 @contextlib.contextmanager
-def run_key():
-    """A fresh random signing key for one run, in a key file only this user can read, for
-    as long as the `with` lasts (the launcher gives it to plant and autopilot)."""
-    with tempfile.TemporaryDirectory(prefix="msv-hil-key-") as folder:  # made 0700
-        path = Path(folder) / "link.key"
-        path.write_text(secrets.token_hex(32), encoding="utf-8")
-        yield path
+def run_key(base: str | os.PathLike | None = None):
+    """A fresh random signing key for one run, for as long as the `with` lasts (the
+    launcher gives it to plant and autopilot): a key file 0600 in a folder 0700, whatever
+    the umask, named after this process, in `base` (default: the temporary directory).
+    Folders that a launcher killed before it could remove its own (kill -9) left behind
+    are removed first (`remove_stale_keys`)."""
+    base = Path(base if base is not None else tempfile.gettempdir())
+    remove_stale_keys(base)
+    folder = Path(tempfile.mkdtemp(prefix=f"{KEY_FOLDER_PREFIX}{os.getpid()}-", dir=base))
+    try:
+        os.chmod(folder, 0o700)  # mkdtemp asks 0700, which a umask can cut further
+        fd = os.open(folder / "link.key", os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+        try:
+            os.fchmod(fd, 0o600)  # exactly: the umask applies to os.open's mode
+            os.write(fd, secrets.token_hex(32).encode())
+        finally:
+            os.close(fd)
+        yield folder / "link.key"
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+def remove_stale_keys(base: str | os.PathLike) -> list[Path]:
+    """Remove the key folders in `base` of this user whose launcher is no longer running;
+    the folders removed. A folder whose process id is in use (by its launcher, or by a
+    process that reused the id) is kept."""
+    removed = []
+    for folder in Path(base).glob(KEY_FOLDER_PREFIX + "*"):
+        pid, dash, _ = folder.name[len(KEY_FOLDER_PREFIX):].partition("-")  # mkdtemp's part has no dash
+        try:
+            if not (dash and pid.isdigit()) or folder.lstat().st_uid != os.getuid() or _running(int(pid)):
+                continue
+        except OSError:
+            continue
+        shutil.rmtree(folder, ignore_errors=True)
+        removed.append(folder)
+    return removed
+
+
+def _running(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's process: running
+        return True
+    return True
 
 
 def _cause(reason: str) -> str:
