@@ -2,7 +2,9 @@
 
 Every command is answered by one COMMAND_ACK (the table in docs/ground-station.md):
 
-- MAV_CMD_COMPONENT_ARM_DISARM (400): param1 1 arms, 0 disarms -> ACCEPTED;
+- MAV_CMD_COMPONENT_ARM_DISARM (400): param1 1 arms -> ACCEPTED when the pre-arm checks pass
+  (``autopilot.arming``), else FAILED and a STATUSTEXT "PreArm: ..." (param2 21196 forces it);
+  0 disarms -> ACCEPTED;
 - MAV_CMD_DO_SET_MODE (176), as the MAVLink spec reads it: param1 = base mode with
   MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, param2 = ArduPilot Rover custom mode
   (``autopilot.vehicle``) -> ACCEPTED, an unknown mode UNSUPPORTED; a base mode without the
@@ -34,6 +36,7 @@ from __future__ import annotations
 import math
 from typing import Callable
 
+from autopilot.arming import FORCE_MAGIC
 from autopilot.geodesy import to_local
 from autopilot.telemetry import Reporter, Streams
 from autopilot.vehicle import GUIDED, RTL, Vehicle
@@ -49,7 +52,7 @@ CUSTOM_MODE = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
 class Commands:
     def __init__(self, codec: Codec, vehicle: Vehicle, streams: Streams, reporter: Reporter,
                  origin: tuple[float, float], set_parameter: Callable[[str, float], str | None],
-                 storage: Callable[[bool], bool]):
+                 storage: Callable[[bool], bool], prearm: Callable[[], str | None] = lambda: None):
         self.codec = codec
         self.origin = origin
         self.vehicle = vehicle
@@ -57,6 +60,7 @@ class Commands:
         self.reporter = reporter
         self.set_parameter = set_parameter  # (id, value) -> None, or why it was refused
         self.storage = storage  # write: True, read: False -> done
+        self.prearm = prearm  # -> None when the boat can arm, else why not
         self.handlers = {mavlink.MAV_CMD_COMPONENT_ARM_DISARM: self._arm,
                          mavlink.MAV_CMD_DO_SET_MODE: self._set_mode,
                          mavlink.MAV_CMD_REQUEST_MESSAGE: self._request_message,
@@ -96,7 +100,11 @@ class Commands:
     def _arm(self, m):
         if m.param1 not in (0.0, 1.0):
             return DENIED, []
-        self.vehicle.arm(m.param1 == 1.0)
+        arm = m.param1 == 1.0
+        if arm and not self.vehicle.armed and m.param2 != FORCE_MAGIC and (why := self.prearm()) is not None:
+            self.vehicle.notices.append((mavlink.MAV_SEVERITY_CRITICAL, why))
+            return FAILED, []
+        self.vehicle.arm(arm)
         return ACCEPTED, []
 
     def _set_mode(self, m):

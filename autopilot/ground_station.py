@@ -5,7 +5,7 @@ Transport-agnostic like the node: ``handle(datagram)`` returns the frames that a
 = the vessel's, component 1 (MAV_COMP_ID_AUTOPILOT1), MAVLink 2.
 
 Parameter protocol (``autopilot.parameters``): PARAM_REQUEST_LIST -> one PARAM_VALUE per
-parameter; PARAM_REQUEST_READ by id or index; PARAM_SET -> PARAM_VALUE with the new
+parameter, each with ArduPilot's type and encoding; PARAM_REQUEST_READ by id or index; PARAM_SET -> PARAM_VALUE with the new
 value, or with the old one and a STATUSTEXT saying why when refused. A write takes effect
 at the next control step. MAVLink FTP is not offered: FILE_TRANSFER_PROTOCOL requests are
 answered with a NAK (so MAVProxy falls back to the parameter protocol).
@@ -33,6 +33,7 @@ import struct
 from collections import Counter
 from pathlib import Path
 
+from autopilot.arming import prearm_failure
 from autopilot.commands import Commands
 from autopilot.geodesy import to_local
 from autopilot.mission_protocol import GLOBAL_FRAMES, MissionProtocol
@@ -74,7 +75,7 @@ class GroundStation:
         self.origin = origin
         self.param_file = param_file
         self.commands = Commands(self.codec, self.vehicle, self.streams, self.reporter, origin,
-                                 self._write_parameter, self._storage)
+                                 self._write_parameter, self._storage, lambda: prearm_failure(node))
         self.missions = MissionProtocol(self.codec, self.vehicle, origin)
         self.broadcast: list[bytes] = []  # for every station: parameter changes
         self.refused: Counter[str] = Counter()  # valid frames not acted on, by cause
@@ -132,8 +133,9 @@ class GroundStation:
         return []
 
     def _param_value(self, index: int) -> bytes:
-        m = self.codec.mav.param_value_encode(PARAMS[index].param_id.encode(), self.parameters.value(index),
-                                              mavlink.MAV_PARAM_TYPE_REAL32, len(PARAMS), index)
+        p = PARAMS[index]  # ArduPilot's encoding: the value cast to float, with its type
+        m = self.codec.mav.param_value_encode(p.param_id.encode(), self.parameters.value(index), p.param_type,
+                                              len(PARAMS), index)
         return self.codec.pack(m)
 
     def _param_set(self, m) -> list[bytes]:

@@ -6,7 +6,11 @@ cannot take gets MISSION_ACK UNSUPPORTED / UNSUPPORTED_FRAME / INVALID and leave
 list as it was. Positions are a global frame (latitude/longitude, converted to local
 North/East about the origin) or MAV_FRAME_LOCAL_NED (x, y in m; * 1e4 in MISSION_ITEM_INT).
 
-- MISSION (ArduPilot's conventions): item 0 is home and is not flown; then
+- MISSION (ArduPilot's conventions): item 0 is home and is not flown (what was uploaded there
+  is not kept: a download gives the boat's home position at item 0, as ArduPilot's
+  ``AP_Mission::read_cmd_from_storage`` does, and an item 0 that is not a waypoint within
+  WP_RADIUS of home is also said in a STATUSTEXT WARNING, so that a client that put its first
+  waypoint there, as MAVSDK's Mission plugin does, sees it was not flown); then
   MAV_CMD_NAV_WAYPOINT (a point of the path), MAV_CMD_DO_CHANGE_SPEED (param2 m/s > 0, the
   speed along the path) and, as the last item, MAV_CMD_NAV_RETURN_TO_LAUNCH (RTL at the
   end). An accepted mission becomes the AUTO reference (``Vehicle.set_mission``).
@@ -18,7 +22,7 @@ North/East about the origin) or MAV_FRAME_LOCAL_NED (x, y in m; * 1e4 in MISSION
 
 A MISSION_COUNT of 0 or MISSION_CLEAR_ALL clears a list. Download: MISSION_REQUEST_LIST ->
 MISSION_COUNT(n) -> MISSION_REQUEST_INT(seq) -> MISSION_ITEM_INT(seq) (MISSION_REQUEST ->
-MISSION_ITEM), every field as uploaded (``current`` included). MISSION_SET_CURRENT flies to
+MISSION_ITEM), every field as uploaded (``current`` included), but the mission's item 0: home. MISSION_SET_CURRENT flies to
 that item (MISSION_CURRENT answers).
 
 Guided target (ArduPilot's convention, what MAVProxy's ``guided`` and QGroundControl's
@@ -28,10 +32,11 @@ MISSION_ACK ERROR, as ArduPilot answers).
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from autopilot.fence import Fence
-from autopilot.geodesy import to_local
+from autopilot.geodesy import to_global, to_local
 from autopilot.vehicle import GUIDED, Vehicle
 from bridge.link.wire import Codec, mavlink
 
@@ -169,7 +174,27 @@ class MissionProtocol:
                 rtl = True
             else:
                 raise Refused(mavlink.MAV_MISSION_UNSUPPORTED)
+        if items:
+            self._home_item(items[0])
         self.vehicle.set_mission(waypoints, speed, rtl, max(0, len(items) - 1))
+
+    def _home_item(self, it: Item) -> None:
+        """Item 0 is home, not flown: say so unless it is a waypoint at home (within WP_RADIUS)."""
+        point = self._point(it) if it.command == mavlink.MAV_CMD_NAV_WAYPOINT else None
+        home = self.vehicle.home
+        off = None if point is None else math.hypot(point[0] - home[0], point[1] - home[1])
+        if off is None or off > self.vehicle.settings.wp_radius:
+            self.vehicle.notices.append((mavlink.MAV_SEVERITY_WARNING, "Item 0 is home, not flown" + (
+                "" if off is None else f": {off:.1f} m from home")))
+
+    def _home(self, m) -> bytes:
+        """Mission item 0 as downloaded: the home position (ArduPilot: a NAV_WAYPOINT, frame GLOBAL)."""
+        lat, lon = to_global(*self.vehicle.home, self.origin)
+        head = (*self._to(m), 0, mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_CMD_NAV_WAYPOINT, 0, 1, 0.0, 0.0, 0.0, 0.0)
+        if m.get_type() == "MISSION_REQUEST_INT":
+            return self.codec.pack(self.codec.mav.mission_item_int_encode(
+                *head, int(round(lat * 1e7)), int(round(lon * 1e7)), 0.0, MISSION))
+        return self.codec.pack(self.codec.mav.mission_item_encode(*head, lat, lon, 0.0, MISSION))
 
     def _fence(self, items: list[Item]) -> None:
         zones: dict[str, list] = {name: [] for name in (*_POLYGONS.values(), *_CIRCLES.values())}
@@ -218,6 +243,8 @@ class MissionProtocol:
         items = self.items.get(m.mission_type, [])
         if not 0 <= m.seq < len(items):
             return [self._ack(m, mavlink.MAV_MISSION_INVALID_SEQUENCE, m.mission_type)]
+        if m.seq == 0 and m.mission_type == MISSION:
+            return [self._home(m)]
         it = items[m.seq]
         head = (*self._to(m), it.seq, it.frame, it.command, it.current, it.autocontinue,
                 it.param1, it.param2, it.param3, it.param4)

@@ -2,15 +2,20 @@
 
 Ids are a group prefix plus the upper-cased field name (``BS_K11``, ``NN_N_U``, ``ET_H1_U``,
 ``LOS_KP_U``; at most 16 characters). The table is fixed at start: its order and count never
-change, so ``param_index`` is stable. Values are float32 on the wire (MAV_PARAM_TYPE_REAL32
-for every parameter, integer fields included: every ground station reads those alike);
-an integer field accepts only integral values.
+change, so ``param_index`` is stable. Each parameter has a wire type (``Param.wire``, its
+MAV_PARAM_TYPE): ArduPilot's declared type for the parameters named as ArduPilot's (field
+metadata ``wire``), else REAL32 for a float field and the smallest of INT8/INT16/INT32 that
+holds an integer field's range. Values travel as ArduPilot sends them, the number cast to
+the float field of PARAM_VALUE (not MAVLink's bytewise encoding, which is PX4's): MAVSDK
+decodes them so for an ArduPilot vehicle, pymavlink and MAVProxy read the float as it is.
+An integer field accepts only integral values.
 
 A write is validated by rebuilding the whole dataclass (range and cross-field checks of
 ``autopilot.params``); a refused write leaves the table unchanged and says why.
 
 The ``vehicle`` group (``autopilot.params.VehicleParams``: WP_SPEED, FENCE_ACTION, BATT_...)
-has no prefix: its ids are ArduPilot Rover's. A table is saved to and loaded from a text file
+and the ``compat`` group (``autopilot.params.CompatParams``: RCMAP_*, RCn_*, MODE*, COMPASS_*,
+INS_ACCOFFS_*, ARMING_*, FS_*, ...) have no prefix: their ids are ArduPilot Rover's. A table is saved to and loaded from a text file
 in MAVProxy's ``param save`` format (``NAME VALUE`` a line, ``#`` comments; commas, as
 Mission Planner writes, are read too).
 
@@ -24,12 +29,15 @@ from dataclasses import dataclass
 
 from pathlib import Path
 
-from autopilot.params import BacksteppingGains, LosPidParams, RbfParams, TriggerParams, VehicleParams
+from autopilot.params import (BacksteppingGains, CompatParams, LosPidParams, RbfParams, TriggerParams,
+                              VehicleParams)
+from bridge.link.wire import mavlink
 
 # (group, prefix, dataclass): the first four groups are the keywords of make_autopilot /
 # Autopilot.retune (CONTROLLER_GROUPS); "vehicle" is the Vehicle's
 GROUPS = (("gains", "BS_", BacksteppingGains), ("rbf", "NN_", RbfParams),
-          ("trigger", "ET_", TriggerParams), ("los_pid", "LOS_", LosPidParams), ("vehicle", "", VehicleParams))
+          ("trigger", "ET_", TriggerParams), ("los_pid", "LOS_", LosPidParams), ("vehicle", "", VehicleParams),
+          ("compat", "", CompatParams))
 CONTROLLER_GROUPS = ("gains", "rbf", "trigger", "los_pid")
 PARAM_ID_LEN = 16
 
@@ -45,6 +53,24 @@ class Param:
     min_exclusive: bool
     integer: bool
     doc: str
+    wire: str  # INT8, INT16, INT32 or REAL32: PARAM_VALUE.param_type is MAV_PARAM_TYPE_<wire>
+
+    @property
+    def param_type(self) -> int:
+        return getattr(mavlink, f"MAV_PARAM_TYPE_{self.wire}")
+
+
+_INT_RANGES = (("INT8", 1 << 7), ("INT16", 1 << 15), ("INT32", 1 << 31))
+
+
+def wire_type(metadata, integer: bool) -> str:
+    """A field's wire type: ArduPilot's, where given, else REAL32 for a float and the smallest
+    signed integer type that holds an integer's range."""
+    if "wire" in metadata:
+        return metadata["wire"]
+    if not integer:
+        return "REAL32"
+    return next(name for name, half in _INT_RANGES if -half <= metadata["min"] and metadata["max"] < half)
 
 
 def _params() -> tuple[Param, ...]:
@@ -52,8 +78,9 @@ def _params() -> tuple[Param, ...]:
     for group, prefix, cls in GROUPS:
         for f in dataclasses.fields(cls):
             m = f.metadata
+            integer = isinstance(f.default, int)
             out.append(Param(prefix + f.name.upper(), group, f.name, m["unit"], m["min"], m["max"],
-                             bool(m.get("min_exclusive")), isinstance(f.default, int), m["doc"]))
+                             bool(m.get("min_exclusive")), integer, m["doc"], wire_type(m, integer)))
     ids = [p.param_id for p in out]
     assert len(set(ids)) == len(ids) and max(map(len, ids)) <= PARAM_ID_LEN
     return tuple(out)
@@ -67,8 +94,9 @@ class ParameterTable:
     """Current values of every parameter group; ``set`` validates and replaces a group."""
 
     def __init__(self, gains: BacksteppingGains, rbf: RbfParams, trigger: TriggerParams, los_pid: LosPidParams,
-                 vehicle: VehicleParams = VehicleParams()):
-        self.groups = {"gains": gains, "rbf": rbf, "trigger": trigger, "los_pid": los_pid, "vehicle": vehicle}
+                 vehicle: VehicleParams = VehicleParams(), compat: CompatParams = CompatParams()):
+        self.groups = {"gains": gains, "rbf": rbf, "trigger": trigger, "los_pid": los_pid, "vehicle": vehicle,
+                       "compat": compat}
         self.writes = 0
         self.refused = 0
 
@@ -78,6 +106,9 @@ class ParameterTable:
     def value(self, index: int) -> float:
         p = PARAMS[index]
         return float(getattr(self.groups[p.group], p.name))
+
+    def get(self, param_id: str) -> float:
+        return self.value(INDEX[param_id])
 
     def set(self, param_id: str, value: float) -> str | None:
         """Write one parameter; None on success, else the reason it was refused."""
@@ -134,14 +165,14 @@ class ParameterTable:
 
 def markdown() -> str:
     """The parameter table of docs/ground-station.md (ids, defaults, ranges, units, meaning)."""
-    rows = ["| parameter | default | range | unit | meaning |", "|---|---|---|---|---|"]
-    defaults = ParameterTable(BacksteppingGains(), RbfParams(), TriggerParams(), LosPidParams(), VehicleParams())
+    rows = ["| parameter | type | default | range | unit | meaning |", "|---|---|---|---|---|---|"]
+    defaults = ParameterTable(BacksteppingGains(), RbfParams(), TriggerParams(), LosPidParams())
     for i, p in enumerate(PARAMS):
         lo = "(" if p.min_exclusive else "["
         rng = f"{lo}{p.min:g}, {p.max:g}]" + (" integer" if p.integer else "")
         doc = p.doc.replace("|", "\\|")
         unit = p.unit.replace("|", "\\|")
-        rows.append(f"| `{p.param_id}` | {defaults.value(i):g} | {rng} | {unit} | {doc} |")
+        rows.append(f"| `{p.param_id}` | {p.wire} | {defaults.value(i):g} | {rng} | {unit} | {doc} |")
     return "\n".join(rows) + "\n"
 
 

@@ -23,14 +23,23 @@ from typing import Any, Iterator
 
 __all__ = [
     "BacksteppingGains", "RbfParams", "TriggerParams", "LosPidParams", "EstimatorParams",
-    "VehicleParams", "param_items", "PARAM_CLASSES",
+    "VehicleParams", "CompatParams", "param_items", "PARAM_CLASSES", "WIRE_TYPES",
 ]
 
 
-def _p(default, unit: str, lo: float, hi: float, doc: str, *, lo_open: bool = False):
+WIRE_TYPES = ("INT8", "INT16", "INT32", "REAL32")  # MAV_PARAM_TYPE_<...> a parameter goes out as
+
+
+def _p(default, unit: str, lo: float, hi: float, doc: str, *, lo_open: bool = False, wire: str | None = None):
+    """A field's metadata; ``wire``: its MAVLink parameter type where ArduPilot declares the
+    parameter (AP_Int8 INT8, AP_Int16 INT16, AP_Int32 INT32, AP_Float REAL32), else derived
+    from the field (``autopilot.parameters.wire_type``)."""
     meta: dict[str, Any] = {"unit": unit, "min": float(lo), "max": float(hi), "doc": doc}
     if lo_open:
         meta["min_exclusive"] = True
+    if wire is not None:
+        assert wire in WIRE_TYPES, wire
+        meta["wire"] = wire
     return field(default=default, metadata=meta)
 
 
@@ -269,26 +278,118 @@ PARAM_CLASSES = (BacksteppingGains, RbfParams, TriggerParams, LosPidParams)
 class VehicleParams:
     """The vehicle around the controller (navigation, geofence, battery), named as ArduPilot
     Rover names them (the ground station's parameter id is the upper-cased field name, no
-    prefix), so QGroundControl and MAVProxy users find them where they expect. Not part of
-    a scenario file: the ground station sets them (or ``--params FILE``)."""
+    prefix) and of the type ArduPilot declares them, so QGroundControl, MAVProxy and MAVSDK
+    users find them where they expect. Not part of a scenario file: the ground station sets
+    them (or ``--params FILE``)."""
 
     wp_speed: float = _p(0.2, "m/s", 0.01, 2.0, "speed along a mission, to a guided target and home "
-                         "(MAV_CMD_DO_CHANGE_SPEED changes it)")
+                         "(MAV_CMD_DO_CHANGE_SPEED changes it)", wire="REAL32")
     wp_radius: float = _p(0.5, "m", 0.01, 100.0, "a waypoint, guided target or home counts as reached "
-                          "within this distance (MISSION_ITEM_REACHED, RTL then HOLD)")
+                          "within this distance (MISSION_ITEM_REACHED, RTL then HOLD)", wire="REAL32")
     fence_enable: int = _p(1, "1", 0, 1, "1: an uploaded geofence is checked at every telemetry sample "
-                           "(MAV_CMD_DO_FENCE_ENABLE sets it); 0: not checked")
-    fence_action: int = _p(1, "1", 0, 2, "on a geofence breach: 0 report only, 1 RTL, 2 HOLD (Rover's numbers)")
-    batt_capacity: float = _p(5000.0, "mAh", 1.0, 1e6, "capacity of the simulated battery (3S Li-ion, "
-                              "autopilot.battery)")
+                           "(MAV_CMD_DO_FENCE_ENABLE sets it); 0: not checked", wire="INT8")
+    fence_action: int = _p(1, "1", 0, 2, "on a geofence breach: 0 report only, 1 RTL, 2 HOLD (Rover's numbers)",
+                           wire="INT8")
+    batt_capacity: int = _p(5000, "mAh", 1, 1_000_000, "capacity of the simulated battery (3S Li-ion, "
+                            "autopilot.battery)", wire="INT32")
     batt_low_volt: float = _p(10.5, "V", 0.0, 100.0, "battery failsafe below this voltage under load "
-                              "(3.5 V a cell); 0 = off")
-    batt_low_mah: float = _p(0.0, "mAh", 0.0, 1e6, "battery failsafe when less than this charge remains; 0 = off")
+                              "(3.5 V a cell); 0 = off", wire="REAL32")
+    batt_low_mah: float = _p(0.0, "mAh", 0.0, 1e6, "battery failsafe when less than this charge remains; 0 = off",
+                             wire="REAL32")
     batt_fs_low_act: int = _p(1, "1", 0, 2, "battery failsafe action: 0 report only, 1 RTL, 2 HOLD "
-                              "(Rover's numbers)")
+                              "(Rover's numbers)", wire="INT8")
 
     def __post_init__(self):
         _validate(self)
+
+
+# --- ArduPilot Rover's compatibility parameters -------------------------------------------
+# What QGroundControl's ArduPilot plugin reads unguarded once the parameters are loaded
+# (docs/ground-station.md, "What QGroundControl reads"), and MAVSDK and Mission Planner
+# expect, for hardware this boat does not have or that is simulated calibrated. Each is
+# (name, default, unit, min, max, ArduPilot's type, meaning). A range of one value is
+# fixed: a write of another value is refused with the reason, since it would promise a
+# behaviour the boat does not have. Every other one is inert and stored: a write in range
+# is kept (read back, saved with --params) and changes nothing on the boat, except where
+# its meaning says what it does here.
+_INERT_RC = "no RC receiver on this boat: inert, stored"
+_RC_CHANNELS = range(1, 9)  # RC1..RC8: the mapped sticks (1-4) and the mode channel (MODE_CH 8)
+_COMPAT = [
+    ("frame_class", 2, "1", 2, 2, "INT8", "2 = boat (Rover's FRAME_CLASS); fixed. QGC's Frame page is complete "
+     "when it is non-zero"),
+    ("frame_type", 0, "1", 0, 0, "INT8", "0 = undefined (Rover uses it for vectored frames only); fixed"),
+    ("rcmap_roll", 1, "channel", 1, 16, "INT8", f"RC channel of roll input; {_INERT_RC}"),
+    ("rcmap_pitch", 2, "channel", 1, 16, "INT8", f"RC channel of pitch input; {_INERT_RC}"),
+    ("rcmap_throttle", 3, "channel", 1, 16, "INT8", f"RC channel of throttle input; {_INERT_RC}"),
+    ("rcmap_yaw", 4, "channel", 1, 16, "INT8", f"RC channel of yaw (steering) input; {_INERT_RC}"),
+    *((f"rc{n}_{key}", default, unit, lo, hi, wire, f"RC{n} {what}; {_INERT_RC}")
+      for n in _RC_CHANNELS
+      for key, default, unit, lo, hi, wire, what in (
+          ("min", 1000, "PWM", 800, 2200, "INT16", "minimum (a calibrated range: QGC's Radio page is complete "
+           "when a mapped channel differs from 1100/1900/1500)"),
+          ("max", 2000, "PWM", 800, 2200, "INT16", "maximum"),
+          ("trim", 1500, "PWM", 800, 2200, "INT16", "trim"),
+          ("reversed", 0, "1", 0, 1, "INT8", "reversed"),
+          ("option", 0, "1", 0, 0, "INT16", "auxiliary function: 0 = none, fixed"))),
+    ("mode_ch", 8, "channel", 0, 16, "INT8", f"RC channel of the mode switch; {_INERT_RC}"),
+    *((f"mode{n}", mode, "mode", 0, 127, "INT8", f"mode at mode-switch position {n} ({name}); one of the "
+       f"boat's modes (custom_mode numbers, docs/ground-station.md); {_INERT_RC}")
+      for n, (mode, name) in enumerate(((0, "MANUAL"), (4, "HOLD"), (10, "AUTO"), (15, "GUIDED"), (11, "RTL"),
+                                        (4, "HOLD")), 1)),
+    *((f"compass_dev_id{s}", dev, "1", 0, 16_777_215, "INT32",
+       f"compass {n} device id: {what}; inert, stored")
+      for n, s, dev, what in ((1, "", 97539, "ArduPilot SITL's simulated compass, here the heading the plant's "
+                               "telemetry gives"), (2, "2", 0, "none"), (3, "3", 0, "none"))),
+    *((f"compass_use{s}", 1, "1", 0, 1, "INT8", f"use compass {n} (ArduPilot's default 1); inert, stored")
+      for n, s in ((1, ""), (2, "2"), (3, "3"))),
+    *((f"compass_ofs{s}_{axis}", ofs, "mGauss", -400.0, 400.0, "REAL32",
+       f"compass {n} offset {axis.upper()}: " + ("a calibrated simulated compass's (the simulated heading has no "
+                                                 "offset to remove)" if n == 1 else "no such compass")
+       + "; inert, stored")
+      for n, s, offsets in ((1, "", (5.0, 13.0, -18.0)), (2, "2", (0.0,) * 3), (3, "3", (0.0,) * 3))
+      for axis, ofs in zip("xyz", offsets)),
+    *((f"ins_accoffs_{axis}", 0.001, "m/s^2", -3.5, 3.5, "REAL32",
+       f"accelerometer offset {axis.upper()} of a calibrated simulated IMU (ArduPilot SITL's 0.001); the "
+       "simulated IMU has none to remove; inert, stored") for axis in "xyz"),
+    ("ahrs_orientation", 0, "1", 0, 0, "INT8", "board orientation: 0 = none (the simulated sensors are aligned "
+     "with the hull); fixed"),
+    ("arming_check", 1, "1", 0, 1, "INT32", "pre-arm checks (docs/ground-station.md, Modes and arming): 1 all, "
+     "0 none (arming is then always accepted); ArduPilot's single-check bits are not offered"),
+    ("arming_require", 1, "1", 1, 1, "INT8", "1: the boat must be armed to drive (the process starts armed "
+     "unless --disarmed, a start state of its command line); fixed"),
+    ("batt_monitor", 4, "1", 4, 4, "INT8", "4 = analog voltage and current: what the simulated battery "
+     "reports (BATTERY_STATUS, SYS_STATUS); fixed"),
+    ("batt_crt_volt", 0.0, "V", 0.0, 0.0, "REAL32", "critical battery voltage: no critical failsafe, 0 = off; fixed"),
+    ("batt_crt_mah", 0.0, "mAh", 0.0, 0.0, "REAL32", "critical battery charge: no critical failsafe, 0 = off; fixed"),
+    ("batt_fs_crt_act", 0, "1", 0, 0, "INT8", "critical battery failsafe action: none, 0; fixed"),
+    ("fs_action", 2, "1", 0, 2, "INT8", "action of the RC and ground-station failsafes (0 nothing, 1 RTL, "
+     "2 HOLD); neither exists (FS_THR_ENABLE, FS_GCS_ENABLE 0): inert, stored"),
+    ("fs_timeout", 1.5, "s", 1.0, 100.0, "REAL32", "failsafe delay of those failsafes: inert, stored (the "
+     "telemetry failsafe's timeout is the scenario's link.telemetry_timeout)"),
+    ("fs_thr_enable", 0, "1", 0, 0, "INT8", "throttle (RC loss) failsafe: no RC, off; fixed"),
+    ("fs_thr_value", 910, "PWM", 910, 1100, "INT16", f"throttle failsafe PWM; {_INERT_RC}"),
+    ("fs_gcs_enable", 0, "1", 0, 0, "INT8", "ground-station failsafe: not implemented, off; fixed"),
+    ("fs_gcs_timeout", 5.0, "s", 2.0, 120.0, "REAL32", "ground-station failsafe timeout: inert, stored"),
+    ("fs_crash_check", 0, "1", 0, 0, "INT8", "crash check: off; fixed"),
+    ("fs_options", 0, "1", 0, 0, "INT32", "failsafe options: none; fixed"),
+]
+MODE_PARAMS = tuple(f"mode{n}" for n in range(1, 7))
+
+
+def _compat_post_init(self):
+    _validate(self)
+    from autopilot.vehicle import MODE_NAMES  # noqa: PLC0415 (the vehicle imports this module)
+    for name in MODE_PARAMS:
+        if getattr(self, name) not in MODE_NAMES:
+            raise ValueError(f"CompatParams.{name}: not one of {' '.join(map(str, sorted(MODE_NAMES)))}")
+
+
+CompatParams = dataclasses.make_dataclass(
+    "CompatParams",
+    [(name, type(default), _p(default, unit, lo, hi, doc, wire=wire)) for name, default, unit, lo, hi, wire, doc in
+     _COMPAT],
+    frozen=True, namespace={"__post_init__": _compat_post_init, "__module__": __name__, "__doc__":
+                            "ArduPilot Rover's compatibility parameters (see _COMPAT above)."})
 
 
 def param_items(obj) -> Iterator[tuple[str, float, dict]]:

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 
+from autopilot.arming import prearm_failure, sensors_healthy
 from autopilot.command_filter import wrap_angle
 from autopilot.geodesy import to_global
 from autopilot.vehicle import AUTO, GUIDED, RTL
@@ -35,6 +36,10 @@ STREAM_IDS = {name: getattr(mavlink, f"MAVLINK_MSG_ID_{name}") for name in DEFAU
 _CONTROL = (mavlink.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | mavlink.MAV_SYS_STATUS_SENSOR_YAW_POSITION
             | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS)
 _GPS = mavlink.MAV_SYS_STATUS_SENSOR_GPS  # the plant's telemetry position, as GPS_RAW_INT gives it
+# the plant's telemetry as the boat's sensors (autopilot.arming.sensors_healthy) and the estimate
+_SENSORS = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+            | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG | _GPS | mavlink.MAV_SYS_STATUS_AHRS)
+_PREARM = mavlink.MAV_SYS_STATUS_PREARM_CHECK  # healthy when the boat can arm (autopilot.arming)
 _BATTERY = mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
 _FENCE = mavlink.MAV_SYS_STATUS_GEOFENCE  # present only while a fence is stored
 _VERSION = (0 << 24) | (1 << 16) | (0 << 8) | mavlink.FIRMWARE_VERSION_TYPE_DEV  # msv-hil 0.1.0
@@ -153,10 +158,11 @@ class Reporter:
     def _sys_status(self) -> list[bytes]:
         v = self.node.vehicle
         fence = 0 if v.fence.empty else _FENCE
-        present = _CONTROL | _GPS | _BATTERY | fence
-        enabled = (_CONTROL if v.active else 0) | _GPS | _BATTERY | (fence if v.settings.fence_enable else 0)
-        health = ((0 if v.failsafe else _CONTROL | _GPS) | (0 if v.battery_failsafe else _BATTERY)
-                  | (0 if v.fence_breached else fence))
+        present = _CONTROL | _SENSORS | _BATTERY | _PREARM | fence
+        enabled = ((_CONTROL if v.active else 0) | _SENSORS | _BATTERY | _PREARM
+                   | (fence if v.settings.fence_enable else 0))
+        health = ((_CONTROL | _SENSORS if sensors_healthy(self.node) else 0) | (0 if v.battery_failsafe else _BATTERY)
+                  | (0 if v.fence_breached else fence) | (0 if prearm_failure(self.node) else _PREARM))
         errors = min(0xFFFF, sum(self.node.codec.rejected.values()) + sum(self.codec.rejected.values()))
         b = v.battery
         m = self.codec.mav.sys_status_encode(present, enabled, health, 0, int(round(b.voltage * 1000)),

@@ -17,7 +17,8 @@ from autopilot.ground_station import GroundStation
 from autopilot.mission import WaypointPath
 from autopilot.node import AutopilotNode
 from autopilot.parameters import INDEX, PARAMS, ParameterTable, markdown
-from autopilot.params import PARAM_CLASSES, BacksteppingGains, LosPidParams, RbfParams, TriggerParams, VehicleParams
+from autopilot.params import (PARAM_CLASSES, BacksteppingGains, CompatParams, LosPidParams, RbfParams, TriggerParams,
+                              VehicleParams)
 from autopilot.telemetry import DEFAULT_RATES_HZ, Streams
 from autopilot.vehicle import AUTO, GUIDED, HOLD, RTL
 from bridge.link.transport import MemoryLink
@@ -37,7 +38,7 @@ def test_ground_station_page_has_the_generated_parameter_table():
 
 
 def test_every_parameter_field_is_one_mavlink_parameter():
-    fields = sum(len(cls.__dataclass_fields__) for cls in (*PARAM_CLASSES, VehicleParams))
+    fields = sum(len(cls.__dataclass_fields__) for cls in (*PARAM_CLASSES, VehicleParams, CompatParams))
     assert len(PARAMS) == fields
     assert all(len(p.param_id) <= 16 and p.param_id.isascii() for p in PARAMS)
     assert len({p.param_id for p in PARAMS}) == len(PARAMS)
@@ -300,7 +301,7 @@ def _upload(loop, mission_type, items):
     return replies[0]
 
 
-def test_downloads_return_what_was_uploaded_and_progress_commands_steer_the_mission():
+def test_downloads_return_what_was_uploaded_but_home_and_progress_commands_steer_the_mission():
     loop = Loop()
     loop.steps(5)
     local, wp = mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_CMD_NAV_WAYPOINT
@@ -311,9 +312,13 @@ def test_downloads_return_what_was_uploaded_and_progress_commands_steer_the_miss
     v = loop.node.vehicle
     assert v.waypoints == ((1, (3.0, 0.0)), (3, (3.0, 3.0))) and v.mission_total == 3
     assert v.mission_speed == pytest.approx(0.3)
-    for seq, (frame, cmd, current, _, x, y, *_) in enumerate(items):
+    for seq, (frame, cmd, current, _, x, y, *_) in enumerate(items[1:], 1):
         got, = loop.send(loop.gcs.mav.mission_request_int_encode(1, 1, seq, 0))
         assert (got.frame, got.command, got.current, got.x, got.y) == (frame, cmd, current, x, y)
+    home, = loop.send(loop.gcs.mav.mission_request_int_encode(1, 1, 0, 0))  # item 0: home, as ArduPilot has it
+    lat, lon = to_global(0.0, 0.0, loop.ground.origin)
+    assert (home.frame, home.command, home.x, home.y) == (mavlink.MAV_FRAME_GLOBAL, wp, round(lat * 1e7), round(lon * 1e7))
+    assert not any("Item 0" in text for _, text in v.notices)  # item 0 was a waypoint at home: nothing lost
     got, = loop.send(loop.gcs.mav.mission_request_encode(1, 1, 1, 0))  # MISSION_REQUEST -> MISSION_ITEM, in m
     assert got.get_type() == "MISSION_ITEM" and got.x == pytest.approx(3.0)
     ack, = loop.send(loop.gcs.mav.command_long_encode(1, 1, mavlink.MAV_CMD_DO_SET_MISSION_CURRENT, 0, 3, 0, 0, 0, 0, 0, 0))
@@ -323,6 +328,20 @@ def test_downloads_return_what_was_uploaded_and_progress_commands_steer_the_miss
     assert ack.result == mavlink.MAV_RESULT_ACCEPTED and v.reference.speed == pytest.approx(0.4)
     ack, = loop.send(loop.gcs.mav.command_long_encode(1, 1, mavlink.MAV_CMD_DO_CHANGE_SPEED, 0, 1, 50.0, -1, 0, 0, 0, 0))
     assert ack.result == mavlink.MAV_RESULT_DENIED and v.reference.speed == pytest.approx(0.4)
+
+
+def test_a_first_waypoint_uploaded_as_item_0_is_not_flown_and_that_is_said_and_seen():
+    """MAVSDK's Mission plugin sends its first waypoint as item 0, which ArduPilot takes as home."""
+    loop = Loop()
+    loop.steps(5)
+    local, wp = mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_CMD_NAV_WAYPOINT
+    assert _upload(loop, 0, [(local, wp, 0, 0, 20000, 0), (local, wp, 0, 0, 20000, 20000)]).type == \
+        mavlink.MAV_MISSION_ACCEPTED
+    v = loop.node.vehicle
+    assert v.waypoints == ((1, (2.0, 2.0)),)
+    assert (mavlink.MAV_SEVERITY_WARNING, "Item 0 is home, not flown: 2.0 m from home") in v.notices
+    got, = loop.send(loop.gcs.mav.mission_request_int_encode(1, 1, 0, 0))
+    assert got.frame == mavlink.MAV_FRAME_GLOBAL and (got.x, got.y) != (20000, 0)  # the download shows home there
 
 
 def test_fence_and_rally_lists_are_stored_and_bad_ones_refused_whole():

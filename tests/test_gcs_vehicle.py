@@ -101,7 +101,7 @@ def test_a_disabled_fence_never_fires():
 
 
 def test_battery_failsafe_fires_once_when_the_charge_left_falls_below_its_threshold():
-    v = _vehicle(mode=AUTO, batt_capacity=10.0, batt_low_mah=5.0, batt_fs_low_act=2)
+    v = _vehicle(mode=AUTO, batt_capacity=10, batt_low_mah=5.0, batt_fs_low_act=2)
     t = 0.0
     while not v.battery_failsafe:
         left = v.battery.capacity_mah - v.battery.consumed_mah
@@ -115,7 +115,7 @@ def test_battery_failsafe_fires_once_when_the_charge_left_falls_below_its_thresh
 
 
 def test_disarmed_a_failsafe_is_reported_and_the_mode_kept():
-    v = _vehicle(batt_capacity=1.0, batt_low_mah=0.9)
+    v = _vehicle(batt_capacity=1, batt_low_mah=0.9)
     v.arm(False)
     for t in range(1, 2000):  # the hotel load alone
         v.observe(float(t), (0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
