@@ -28,7 +28,8 @@ from autopilot.variants import VARIANTS
 from bridge import scenario as scenarios
 from bridge.config import ConfigError
 from bridge.figures import draw
-from bridge.launch import MAX_VESSELS, LaunchError
+from bridge.launch import MAX_VESSELS, LaunchError, instance_ids
+from bridge.link.transport import LOOPBACK
 from bridge.progress import Progress
 from bridge.results import RunResult, cell, write_csv, write_metrics
 from bridge.stopping import interrupt_on_signals, restore
@@ -42,7 +43,7 @@ TABLE_KEYS = ("rms_position_error_m", "max_position_error_m", "final_position_er
 
 def execute(sc, controller: str, transport: str, clock: str, out: Path,
             vessels: int = 1, telemetry=None, faults=None, gcs: tuple[str, ...] | None = None,
-            link: str = "udp") -> RunResult:
+            link: str = "udp", first_system_id: int = 1) -> RunResult:
     """One run; if it fails or is interrupted, `out/metrics.json` says it is incomplete and why."""
     progress = Progress(f"{sc.name}/{controller} ({transport})")
     try:
@@ -52,7 +53,7 @@ def execute(sc, controller: str, transport: str, clock: str, out: Path,
         else:
             from bridge import launch
             result = launch.run(sc, controller, clock, out, progress, vessels=vessels, telemetry=telemetry,
-                                faults=faults, gcs=gcs, link=link)
+                                faults=faults, gcs=gcs, link=link, first_system_id=first_system_id)
     except (LaunchError, KeyboardInterrupt) as exc:
         mark_incomplete(out, str(exc) if isinstance(exc, LaunchError) else f"interrupted by {exc}")
         raise
@@ -162,14 +163,26 @@ def _save(result: RunResult, out: Path) -> dict:
 
 def cmd_run(args) -> int:
     sc = scenario_of(args)
-    if not 1 <= args.vessels <= MAX_VESSELS:
-        raise ConfigError("command line", "--vessels", f"{args.vessels}: expected 1..{MAX_VESSELS} "
-                          "(one MAVLink system id each)")
+    if not 0 <= args.instance < MAX_VESSELS:
+        raise ConfigError("command line", "--instance", f"{args.instance}: expected 0..{MAX_VESSELS - 1} "
+                          "(system id 1 + N)")
+    first, port = instance_ids(args.instance)
+    if not 1 <= args.vessels <= MAX_VESSELS - args.instance:
+        raise ConfigError("command line", "--vessels", f"{args.vessels}: expected 1..{MAX_VESSELS - args.instance} "
+                          f"(one MAVLink system id each, from {first})")
     if args.vessels > 1 and args.transport != "mavlink":
         raise ConfigError("command line", "--vessels", "a fleet needs --transport mavlink")
     if args.link != "udp" and args.transport != "mavlink":
         raise ConfigError("command line", f"--link {args.link}", "a link between processes needs --transport mavlink")
+    if args.instance and args.transport != "mavlink":
+        raise ConfigError("command line", "--instance", "a rig's ports and system id need --transport mavlink")
     gcs = ground_stations(args)
+    if args.transport == "mavlink":
+        gcs = (f"{LOOPBACK}:{port}",) if gcs is None else gcs  # the default endpoint: the instance's
+        last = first + args.vessels - 1
+        print(f"msv-hil: instance {args.instance}: system id {first}" + (f"..{last}" if last > first else "")
+              + (f", ground station udp {', '.join(gcs)}" if gcs else ", no ground-station link"), file=sys.stderr,
+              flush=True)
     faults = fault_options(args)
     if faults is not None and faults.baud:
         line_budget(sc, args.clock, faults.baud)
@@ -179,14 +192,15 @@ def cmd_run(args) -> int:
 
 
 def _run(args, sc, gcs, faults, telemetry, out: Path) -> int:
+    first = instance_ids(args.instance)[0]
     main = execute(sc, args.controller, args.transport, args.clock, out, args.vessels, telemetry,
-                   faults, gcs, args.link)
+                   faults, gcs, args.link, first)
     m = _save(main, out)
     runs = [main]
     compare = args.compare or ("none" if args.clock == "realtime" else COMPARISON)  # a real-time run is one run
     if compare != "none" and compare != args.controller:
         other = execute(sc, compare, args.transport, args.clock, out / "comparison" / compare, gcs=gcs,
-                        link=args.link)
+                        link=args.link, first_system_id=first)
         _save(other, out / "comparison" / compare)
         runs.append(other)
     figs = draw(runs, out / "figures")
@@ -370,7 +384,11 @@ def parser() -> argparse.ArgumentParser:
                    help="plant-autopilot link on 127.0.0.1: UDP, TCP, or serial between two pseudo-terminals "
                         "through the fault proxy (with --baud, its line model)")
     r.add_argument("--vessels", type=int, default=1,
-                   help=f"run N plant/autopilot pairs, system ids 1..N, N <= {MAX_VESSELS} (mavlink)")
+                   help=f"run N plant/autopilot pairs, system ids 1..N (from 1 + the instance), "
+                        f"N <= {MAX_VESSELS} (mavlink)")
+    r.add_argument("--instance", type=int, default=0, metavar="N",
+                   help="rig N of several on one host (ArduPilot SITL's -I N): system id 1 + N and the "
+                        "ground-station endpoint 127.0.0.1:14550 + 10 N (unless --gcs); printed at start")
     r.add_argument("--no-telemetry", action="store_true",
                    help="do not start msv-bridge and msv-log (zenoh telemetry into DIR/telemetry)")
     r.add_argument("--zenoh-listen", action="append", default=[], metavar="ENDPOINT",

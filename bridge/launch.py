@@ -17,8 +17,9 @@ where to join (stdout, and DIR/telemetry/join.json), optionally starts `msv-hil 
 on it, and gives every plant `--tap` to the bridge;
 after the run it stops the bridge, waits for the logger to see the bridge's final
 counters, then stops the logger. `vessels` > 1 runs that many plant/autopilot pairs,
-system ids 1..N (N <= 254), vessel k > 1 recording under DIR/vessel-k; each kind of
-process of the fleet is started at once and then awaited.
+system ids S..S+N-1 (S = `first_system_id`, 1 unless an instance moves it; at most 254),
+each vessel but the first recording under DIR/vessel-<system id>; each kind of process of
+the fleet is started at once and then awaited.
 
 While the run goes, the launcher looks at every plant, autopilot and fault proxy every
 POLL_S: one that ended before its plant finished, or was stopped (SIGSTOP), fails the run
@@ -53,6 +54,13 @@ from bridge.telemetry.session import CONFIG_ENV, DEFAULT_PREFIX, loopback
 START_TIMEOUT_S = 20.0
 POLL_S = 0.1  # how often the launcher looks at its children during a run
 MAX_VESSELS = 254  # MAVLink system ids 1..254 (255 is a ground station's)
+GCS_PORT_STEP = 10  # instance N: ground-station port 14550 + 10 N, system id 1 + N (ArduPilot SITL's -I N)
+
+
+def instance_ids(instance: int) -> tuple[int, int]:
+    """(first system id, ground-station UDP port) of rig `instance` on a host, as ArduPilot's
+    sim_vehicle.py -I N --auto-sysid gives them: system id 1 + N, MAVLink out on 14550 + 10 N."""
+    return 1 + instance, DEFAULT_GCS_ENDPOINT[1] + GCS_PORT_STEP * instance
 
 
 class LaunchError(RuntimeError):
@@ -189,15 +197,15 @@ class Telemetry:
 
 
 def start_telemetry(kids: Children, out: Path, sc: Scenario, clock: str, tel: Telemetry,
-                    vessels: int = 1) -> tuple[subprocess.Popen, subprocess.Popen, int]:
-    """msv-bridge (publishing system ids 1..vessels) and one msv-log on a free loopback
+                    vessels: int = 1, first_system_id: int = 1) -> tuple[subprocess.Popen, subprocess.Popen, int]:
+    """msv-bridge (publishing the fleet's system ids) and one msv-log on a free loopback
     endpoint (and the view, if asked); returns the bridge, the logger and the bridge's UDP port."""
     endpoint = loopback(free_tcp_ports(1)[0])
     (out / "telemetry").mkdir(parents=True, exist_ok=True)
     prefix = ["--key-prefix", tel.key_prefix]
     extra = [a for e in tel.listen for a in ("--listen", e)] + [a for e in tel.connect for a in ("--connect", e)]
     bridge = kids.start(["bridge.telemetry.publisher", "--listen", endpoint, *extra, *prefix, "--await-loggers", "1",
-                         "--system-ids", f"1-{vessels}",
+                         "--system-ids", f"{first_system_id}-{first_system_id + vessels - 1}",
                          "--stats", str(out / "telemetry" / "bridge.json")])
     zenoh_line = wait_line(bridge, "ZENOH")
     tap_port = wait_ready(bridge, "msv-bridge")
@@ -298,9 +306,10 @@ def process_args(sc: Scenario) -> list[str]:
     return ["--scenario", sc.file, "--duration", repr(sc.duration)]
 
 
-def vessel_dir(out: Path, system_id: int) -> Path:
-    """Where vessel `system_id` leaves its records and .tlog: DIR for vessel 1, DIR/vessel-k for the others."""
-    where = out if system_id == 1 else out / f"vessel-{system_id}"
+def vessel_dir(out: Path, system_id: int, lead: bool) -> Path:
+    """Where vessel `system_id` leaves its records and .tlog: DIR for the fleet's first (`lead`),
+    DIR/vessel-<system id> for the others."""
+    where = out if lead else out / f"vessel-{system_id}"
     where.mkdir(parents=True, exist_ok=True)
     return where
 
@@ -311,6 +320,7 @@ class Vessel:
 
     system_id: int
     where: Path
+    lead: bool = True  # the fleet's first: its records are the run's, its progress the run's
     link: LinkPlan | None = None
     autopilot: subprocess.Popen | None = None
     plant: subprocess.Popen | None = None
@@ -320,16 +330,16 @@ class Vessel:
         """The processes whose end or stop fails the run, before the plant is done."""
         procs = [("msv-autopilot", self.autopilot), ("fault proxy", self.link and self.link.proxy),
                  ("msv-plant", self.plant)]
-        suffix = "" if self.system_id == 1 else f" of vessel {self.system_id}"
+        suffix = "" if self.lead else f" of vessel {self.system_id}"
         return [(name + suffix, p) for name, p in procs if p is not None]
 
 
 def run(sc: Scenario, controller: str, clock: str, out: Path,
         progress: Callable[[float], None] | None = None, cpus: tuple[int, int] | None = None,
         vessels: int = 1, telemetry: Telemetry | bool | None = None, faults: Faults | None = None,
-        gcs: tuple[str, ...] | None = None, link: str = "udp") -> RunResult:
+        gcs: tuple[str, ...] | None = None, link: str = "udp", first_system_id: int = 1) -> RunResult:
     """Run `sc` with plant and autopilot as processes; `cpus` pins (plant, autopilot) to CPUs.
-    Returns vessel 1's result; with telemetry, `counts.telemetry` holds the logger's summary
+    Returns the first vessel's result; with telemetry, `counts.telemetry` holds the logger's summary
     (and `error` if the bridge or the logger died: the run itself goes on without them).
     With `faults`, a fault proxy (bridge.link.faultproxy) sits between each plant and its
     autopilot; `counts.faults` holds what it did. `gcs`: the ground-station endpoints each
@@ -338,8 +348,8 @@ def run(sc: Scenario, controller: str, clock: str, out: Path,
     pseudo-terminals with the fault proxy and its baud model between them).
     `telemetry`: a `Telemetry` (True: the default one; None or False: none).
     LaunchError if a child fails, ends or is stopped before the run is over."""
-    if not 1 <= vessels <= MAX_VESSELS:
-        raise ValueError(f"vessels {vessels}: must be 1..{MAX_VESSELS}")
+    if not (1 <= vessels and 1 <= first_system_id and first_system_id + vessels - 1 <= MAX_VESSELS):
+        raise ValueError(f"vessels {vessels} from system id {first_system_id}: ids must be 1..{MAX_VESSELS}")
     telemetry = Telemetry() if telemetry is True else telemetry or None
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -355,13 +365,15 @@ def run(sc: Scenario, controller: str, clock: str, out: Path,
         tap = ()
         gcs_args = [a for e in endpoints for a in ("--gcs", e)] or ["--no-gcs"]
         if telemetry:  # the plant taps its link to the bridge; the autopilot's ground-station streams go there too
-            bridge, logger, tap_port = start_telemetry(kids, out, sc, clock, telemetry, vessels)
+            bridge, logger, tap_port = start_telemetry(kids, out, sc, clock, telemetry, vessels, first_system_id)
             tap = ("--tap", str(tap_port))
             gcs_args += ["--bridge", f"{LOOPBACK}:{tap_port}"]  # send-only: it takes no command
-        fleet = [Vessel(k, vessel_dir(out, k)) for k in range(1, vessels + 1)]
+        ids = range(first_system_id, first_system_id + vessels)
+        fleet = [Vessel(k, vessel_dir(out, k, k == first_system_id), k == first_system_id) for k in ids]
         ports = iter(free_udp_ports(4 * vessels if faults is not None else 2 * vessels))  # all distinct
         for v in fleet:  # every proxy at once, then every autopilot, then each awaited
-            v.link = start_link(link, faults and dataclasses.replace(faults, seed=faults.seed + v.system_id - 1),
+            seed = faults and dataclasses.replace(faults, seed=faults.seed + v.system_id - first_system_id)
+            v.link = start_link(link, seed,
                                 kids, v.where / "records" / "faults.json", ports)
         for v in fleet:
             await_link(v.link)
@@ -421,11 +433,11 @@ def watch_run(fleet: list[Vessel], progress: Callable[[float], None] | None) -> 
                 status = v.plant.wait(1.0)
             except subprocess.TimeoutExpired:
                 status = None
-            raise LaunchError(f"msv-plant{'' if v.system_id == 1 else f' of vessel {v.system_id}'} "
+            raise LaunchError(f"msv-plant{'' if v.lead else f' of vessel {v.system_id}'} "
                               f"{ended(status) if status is not None else 'closed its output'} "
                               f"at {100 * fraction:.0f} % of the run: the run is incomplete",
                               2 if status == 2 else 1)
-        if line and line.startswith("PROGRESS") and v.system_id == 1:
+        if line and line.startswith("PROGRESS") and v.lead:
             k, n = map(int, line.split()[1:])
             fraction = k / n
             if progress is not None:

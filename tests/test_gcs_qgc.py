@@ -23,6 +23,50 @@ ROVER_MODES = {"Manual": 0, "Hold": 4, "Auto": 10, "RTL": 11, "Guided": 15}  # A
 MSG_COMPONENT_METADATA, MSG_AVAILABLE_MODES = 397, 435  # newer than this pymavlink's dialect
 HELD_M = 1.0  # holding a point, the boat circles it at about 0.4 m
 SQUARE = [(3.0, 0.0), (3.0, 3.0), (0.0, 3.0)]  # local North, East (m) from home at the origin
+_INT8, _INT16, _INT32, _REAL32 = (mavlink.MAV_PARAM_TYPE_INT8, mavlink.MAV_PARAM_TYPE_INT16,
+                                  mavlink.MAV_PARAM_TYPE_INT32, mavlink.MAV_PARAM_TYPE_REAL32)
+# What QGC's ArduPilot plugin reads unguarded when the parameters are ready (each missing one:
+# "Parameters are missing from firmware"), with the type ArduPilot declares it (an ArduPilot
+# vehicle sends that type): src/AutoPilotPlugins/APM/ APMAirframeComponent.cc (FRAME_CLASS,
+# Rover/Parameters.h AP_Int8), APMRadioComponent.cc (RCMAP_*, AP_RCMapper AP_Int8; RCn_MIN/MAX/TRIM
+# of the mapped channels, RC_Channel AP_Int16), APMSensorsComponent.cc (COMPASS_DEV_ID* AP_Int32,
+# COMPASS_USE* AP_Int8, COMPASS_OFS*_X/Y/Z and INS_ACCOFFS_* AP_Vector3f), APMPowerComponent.cc
+# (BATT_CAPACITY AP_Int32), APMFlightModesComponentController.cc (MODE1 decides Rover; MODE_CH,
+# MODE1..6 AP_Int8), and the Sensors, Power and Safety pages and summaries (AHRS_ORIENTATION,
+# BATT_MONITOR AP_Int8, ARMING_CHECK AP_Int32, ARMING_REQUIRE AP_Int8; FS_* of Rover/Parameters.h,
+# BATT_* of AP_BattMonitor_Params, FENCE_* of AC_Fence; what MAVSDK users set: WP_SPEED, FENCE_ACTION)
+QGC_ROVER_READS = {
+    "FRAME_CLASS": _INT8, **{f"RCMAP_{a}": _INT8 for a in ("ROLL", "PITCH", "YAW", "THROTTLE")},
+    **{f"RC{n}_{k}": _INT16 for n in (1, 2, 3, 4) for k in ("MIN", "MAX", "TRIM")},
+    **{f"COMPASS_DEV_ID{s}": _INT32 for s in ("", "2", "3")}, **{f"COMPASS_USE{s}": _INT8 for s in ("", "2", "3")},
+    **{f"COMPASS_OFS{s}_{a}": _REAL32 for s in ("", "2", "3") for a in "XYZ"},
+    **{f"INS_ACCOFFS_{a}": _REAL32 for a in "XYZ"}, "AHRS_ORIENTATION": _INT8,
+    "BATT_CAPACITY": _INT32, "BATT_MONITOR": _INT8, "MODE_CH": _INT8, **{f"MODE{n}": _INT8 for n in range(1, 7)},
+    "ARMING_CHECK": _INT32, "ARMING_REQUIRE": _INT8,
+    "FS_ACTION": _INT8, "FS_TIMEOUT": _REAL32, "FS_THR_ENABLE": _INT8, "FS_THR_VALUE": _INT16, "FS_GCS_ENABLE": _INT8,
+    "FS_GCS_TIMEOUT": _REAL32, "FS_CRASH_CHECK": _INT8, "FS_OPTIONS": _INT32,
+    "BATT_LOW_VOLT": _REAL32, "BATT_LOW_MAH": _REAL32, "BATT_CRT_VOLT": _REAL32, "BATT_CRT_MAH": _REAL32,
+    "BATT_FS_LOW_ACT": _INT8, "BATT_FS_CRT_ACT": _INT8, "FENCE_ENABLE": _INT8, "FENCE_ACTION": _INT8,
+    "WP_SPEED": _REAL32, "WP_RADIUS": _REAL32,
+}
+
+
+def _setup_incomplete(p: dict) -> list[str]:
+    """The Vehicle Setup components whose setupComplete() is false, as QGC computes them from the
+    parameters (QGC then says "One or more vehicle components require setup prior to flight")."""
+    out = []
+    if p["FRAME_CLASS"] == 0:  # APMAirframeComponent
+        out.append("Frame")
+    maps = [int(p[f"RCMAP_{a}"]) for a in ("ROLL", "PITCH", "YAW", "THROTTLE")]  # APMRadioComponent
+    if min(maps) <= 0 or all((p[f"RC{c}_MIN"], p[f"RC{c}_MAX"], p[f"RC{c}_TRIM"]) == (1100, 1900, 1500) for c in maps):
+        out.append("Radio")
+    compass = any(p[f"COMPASS_DEV_ID{s}"] and p[f"COMPASS_USE{s}"] and 0.0 in (p[f"COMPASS_OFS{s}_{a}"] for a in "XYZ")
+                  for s in ("", "2", "3"))  # APMSensorsComponent::compassSetupNeeded
+    if compass or all(p[f"INS_ACCOFFS_{a}"] == 0.0 for a in "XYZ"):  # ... accelSetupNeeded
+        out.append("Sensors")
+    if int(p["BATT_CAPACITY"]) == 0:  # APMPowerComponent
+        out.append("Power")
+    return out
 
 
 def _lat_lon_e7(x: float, y: float) -> tuple[int, int]:
@@ -112,12 +156,18 @@ def test_qgroundcontrol_rover_plugin_flies_the_operators_day(tmp_path):
             assert gcs.command(mavlink.MAV_CMD_REQUEST_MESSAGE, msg_id).result == mavlink.MAV_RESULT_UNSUPPORTED
         gcs.mark()
         gcs.mav.param_request_list_send(1, 1)
-        seen = {}
-        while len(seen) < len(PARAMS):
+        seen, types, indices = {}, {}, []
+        while len(indices) < len(PARAMS):
             m = gcs.wait("PARAM_VALUE")
             assert m.param_count == len(PARAMS)
-            seen[m.param_id] = m.param_value
-        assert {"WP_SPEED", "FENCE_ACTION", "BATT_CAPACITY", "BATT_FS_LOW_ACT"} <= set(seen)
+            seen[m.param_id], types[m.param_id] = m.param_value, m.param_type
+            indices.append(m.param_index)
+        assert sorted(indices) == list(range(len(PARAMS))) and len(seen) == len(PARAMS)  # each once
+        assert {name: types.get(name) for name in QGC_ROVER_READS} == QGC_ROVER_READS  # there, with its type
+        assert _setup_incomplete(seen) == [] and seen["MODE1"] in ROVER_MODES.values()
+        status = gcs.wait("SYS_STATUS")  # QGC's ready state, MAVSDK's is_armable: the pre-arm checks pass
+        assert status.onboard_control_sensors_enabled & status.onboard_control_sensors_health \
+            & mavlink.MAV_SYS_STATUS_PREARM_CHECK
         for kind in (mavlink.MAV_MISSION_TYPE_MISSION, mavlink.MAV_MISSION_TYPE_FENCE, mavlink.MAV_MISSION_TYPE_RALLY):
             assert _download(gcs, kind) == []
 

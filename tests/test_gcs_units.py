@@ -141,6 +141,56 @@ def test_disarmed_the_plant_gets_one_zero_setpoint_and_armed_again_control_resum
     assert len(loop.applied) == n + 2 and loop.applied[-1] != (0.0, 0.0)  # fires at once against the zero held
 
 
+def _sys_status(loop):
+    m, = [m for f in loop.ground.reporter.frames(mavlink.MAVLINK_MSG_ID_SYS_STATUS) for m in loop.gcs.decode(f)]
+    return m
+
+
+def _arm(loop, force: bool = False):
+    return loop.send(loop.gcs.mav.command_long_encode(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1,
+                                                      21196 if force else 0, 0, 0, 0, 0, 0))[0]
+
+
+def test_prearm_check_is_healthy_exactly_when_the_boat_can_arm():
+    """SYS_STATUS's PREARM_CHECK health (MAVSDK's is_armable, QGC's ready state) and the arm
+    command agree: before any telemetry neither, with telemetry both; ARMING_CHECK 0 skips the checks."""
+    prearm, sensors = mavlink.MAV_SYS_STATUS_PREARM_CHECK, mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
+    loop = Loop(armed=False)
+    m = _sys_status(loop)
+    assert m.onboard_control_sensors_present & m.onboard_control_sensors_enabled & prearm
+    assert not m.onboard_control_sensors_health & (prearm | sensors)
+    ack = _arm(loop)
+    assert ack.result == mavlink.MAV_RESULT_FAILED and not loop.node.vehicle.armed
+    assert (mavlink.MAV_SEVERITY_CRITICAL, "PreArm: waiting for telemetry") in loop.node.vehicle.notices
+    loop.steps(3)
+    m = _sys_status(loop)
+    assert m.onboard_control_sensors_health & prearm and m.onboard_control_sensors_health & sensors
+    assert _arm(loop).result == mavlink.MAV_RESULT_ACCEPTED and loop.node.vehicle.armed
+    loop.node.vehicle.armed = False
+    loop.node.vehicle.battery_failsafe = True
+    assert not _sys_status(loop).onboard_control_sensors_health & prearm
+    assert _arm(loop).result == mavlink.MAV_RESULT_FAILED
+    assert _arm(loop, force=True).result == mavlink.MAV_RESULT_ACCEPTED  # ArduPilot's magic 21196
+    loop.node.vehicle.armed = False
+    loop.send(loop.gcs.mav.param_set_encode(1, 1, b"ARMING_CHECK", 0, mavlink.MAV_PARAM_TYPE_INT32))
+    assert _sys_status(loop).onboard_control_sensors_health & prearm
+    assert _arm(loop).result == mavlink.MAV_RESULT_ACCEPTED
+
+
+def test_parameters_go_out_with_their_wire_type_and_integer_writes_keep_it():
+    loop = Loop()
+    value, = loop.send(loop.gcs.mav.param_request_read_encode(1, 1, b"FENCE_ACTION", -1))
+    assert (value.param_type, value.param_value) == (mavlink.MAV_PARAM_TYPE_INT8, 1.0)  # cast, as ArduPilot sends
+    value, = loop.send(loop.gcs.mav.param_set_encode(1, 1, b"COMPASS_DEV_ID", 131874, mavlink.MAV_PARAM_TYPE_INT32))
+    assert (value.param_type, value.param_value) == (mavlink.MAV_PARAM_TYPE_INT32, 131874.0)
+    old, text = loop.send(loop.gcs.mav.param_set_encode(1, 1, b"MODE3", 3, mavlink.MAV_PARAM_TYPE_INT8))
+    assert old.param_value == 10.0 and "not one of 0 4 10 11 15" in text.text  # only the boat's modes
+    old, text = loop.send(loop.gcs.mav.param_set_encode(1, 1, b"FS_GCS_ENABLE", 1, mavlink.MAV_PARAM_TYPE_INT8))
+    assert old.param_value == 0.0 and "outside [0, 0]" in text.text  # a fixed one: no such failsafe here
+    value, = loop.send(loop.gcs.mav.param_request_read_encode(1, 1, b"WP_SPEED", -1))
+    assert value.param_type == mavlink.MAV_PARAM_TYPE_REAL32
+
+
 def test_parameter_write_takes_effect_at_the_next_control_step():
     loop = Loop()
     loop.steps(10)
