@@ -4,7 +4,8 @@
 processes on loopback) are one MAVSDK session's two vehicles, system ids 1 and 2. On
 vehicle 2 the client does what a MAVSDK script does: waits for health_all_ok and
 is_armable, reads and writes int and float parameters, uploads a raw mission (item 0
-home, as for ArduPilot), starts it and follows its progress to the end, goes to a point,
+home, as for ArduPilot; and the high-level Mission plugin's first waypoint, which lands on
+item 0, said not flown), starts it and follows its progress to the end, goes to a point,
 returns to launch (to a rally point: the nearest, as ArduPilot Rover's RTL), disarms and
 arms. Vehicle 1 must feel none of it: its
 parameters, armed state and mode stay as they were.
@@ -20,6 +21,7 @@ import time
 
 from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
 from mavsdk.asyncio.plugins.action import ActionAsync
+from mavsdk.asyncio.plugins.mission import MissionAsync, MissionItem as PlanItem, MissionPlan
 from mavsdk.asyncio.plugins.mission_raw import MissionItem, MissionRawAsync
 from mavsdk.asyncio.plugins.param import ParamAsync, ParamError, ParamResult
 from mavsdk.asyncio.plugins.telemetry import FlightMode, TelemetryAsync
@@ -96,6 +98,16 @@ async def _fly(ports: tuple[int, int]) -> dict:
         here, heading = await tel2.position_velocity_ned(), math.radians((await tel2.heading()).heading_deg)
         x, y = here.position.north_m, here.position.east_m
         points = [(x + d * math.cos(heading), y + d * math.sin(heading)) for d in AHEAD]
+        # MAVSDK's high-level Mission plugin sends its first waypoint as item 0, which ArduPilot
+        # takes as home: the boat says so, and the download shows home there
+        lat, lon = to_global(*points[0], DEFAULT_ORIGIN)
+        warned = asyncio.ensure_future(_first(tel2.subscribe_status_text(), lambda t: "Item 0 is home" in t.text))
+        await MissionAsync(two).upload_mission(MissionPlan([PlanItem(latitude_deg=lat, longitude_deg=lon,
+                                                                     relative_altitude_m=0.0, is_fly_through=True)]))
+        assert "not flown" in (await warned).text
+        home = (await mission.download_mission())[0]
+        assert (home.x, home.y) == (_item(0, 0.0, 0.0).x, _item(0, 0.0, 0.0).y) != (round(lat * 1e7), round(lon * 1e7))
+
         items = [_item(0, 0.0, 0.0, current=1)] + [_item(k, *p) for k, p in enumerate(points[:2], 1)]
         await mission.upload_mission(items)
         downloaded = await mission.download_mission()
