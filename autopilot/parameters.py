@@ -29,9 +29,8 @@ from dataclasses import dataclass
 
 from pathlib import Path
 
-from autopilot.params import (BacksteppingGains, CompatParams, LosPidParams, RbfParams, TriggerParams,
+from autopilot.params import (WIRE_TYPES, BacksteppingGains, CompatParams, LosPidParams, RbfParams, TriggerParams,
                               VehicleParams)
-from bridge.link.wire import mavlink
 
 # (group, prefix, dataclass): the first four groups are the keywords of make_autopilot /
 # Autopilot.retune (CONTROLLER_GROUPS); "vehicle" is the Vehicle's
@@ -57,7 +56,7 @@ class Param:
 
     @property
     def param_type(self) -> int:
-        return getattr(mavlink, f"MAV_PARAM_TYPE_{self.wire}")
+        return WIRE_TYPES[self.wire]
 
 
 _INT_RANGES = (("INT8", 1 << 7), ("INT16", 1 << 15), ("INT32", 1 << 31))

@@ -27,7 +27,7 @@ __all__ = [
 ]
 
 
-WIRE_TYPES = ("INT8", "INT16", "INT32", "REAL32")  # MAV_PARAM_TYPE_<...> a parameter goes out as
+WIRE_TYPES = {"INT8": 2, "INT16": 4, "INT32": 6, "REAL32": 9}  # MAV_PARAM_TYPE_<name>: a parameter's type on the wire
 
 
 def _p(default, unit: str, lo: float, hi: float, doc: str, *, lo_open: bool = False, wire: str | None = None):

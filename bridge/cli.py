@@ -177,12 +177,8 @@ def cmd_run(args) -> int:
     if args.instance and args.transport != "mavlink":
         raise ConfigError("command line", "--instance", "a rig's ports and system id need --transport mavlink")
     gcs = ground_stations(args)
-    if args.transport == "mavlink":
-        gcs = (f"{LOOPBACK}:{port}",) if gcs is None else gcs  # the default endpoint: the instance's
-        last = first + args.vessels - 1
-        print(f"msv-hil: instance {args.instance}: system id {first}" + (f"..{last}" if last > first else "")
-              + (f", ground station udp {', '.join(gcs)}" if gcs else ", no ground-station link"), file=sys.stderr,
-              flush=True)
+    if args.transport == "mavlink" and gcs is None:
+        gcs = (f"{LOOPBACK}:{port}",)  # the default endpoint: the instance's
     faults = fault_options(args)
     if faults is not None and faults.baud:
         line_budget(sc, args.clock, faults.baud)
@@ -193,6 +189,11 @@ def cmd_run(args) -> int:
 
 def _run(args, sc, gcs, faults, telemetry, out: Path) -> int:
     first = instance_ids(args.instance)[0]
+    if args.transport == "mavlink":  # said once the command line is taken, as the run starts
+        last = first + args.vessels - 1
+        print(f"msv-hil: instance {args.instance}: system id {first}" + (f"..{last}" if last > first else "")
+              + (f", ground station udp {', '.join(gcs)}" if gcs else ", no ground-station link"), file=sys.stderr,
+              flush=True)
     main = execute(sc, args.controller, args.transport, args.clock, out, args.vessels, telemetry,
                    faults, gcs, args.link, first)
     m = _save(main, out)

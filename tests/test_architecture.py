@@ -14,6 +14,7 @@ PURE = {  # layer 1
     "autopilot.params", "autopilot.reference", "autopilot.command_filter", "autopilot.rbf", "autopilot.backstepping",
     "autopilot.trigger", "autopilot.los_pid", "autopilot.variants", "autopilot.vehicle", "autopilot.mission",
     "autopilot.geodesy", "autopilot.parameters", "autopilot.fence", "autopilot.battery", "autopilot.estimator",
+    "autopilot.arming",
     "plant_sim.sensors", "plant_sim.thrusters",
     "bridge.config", "bridge.link.frames", "bridge.link.serialline", "bridge.record", "bridge.stopping", "bridge.progress",
 }

@@ -17,7 +17,7 @@ from autopilot.ground_station import GroundStation
 from autopilot.mission import WaypointPath
 from autopilot.node import AutopilotNode
 from autopilot.parameters import INDEX, PARAMS, ParameterTable, markdown
-from autopilot.params import (PARAM_CLASSES, BacksteppingGains, CompatParams, LosPidParams, RbfParams, TriggerParams,
+from autopilot.params import (PARAM_CLASSES, WIRE_TYPES, BacksteppingGains, CompatParams, LosPidParams, RbfParams, TriggerParams,
                               VehicleParams)
 from autopilot.telemetry import DEFAULT_RATES_HZ, Streams
 from autopilot.vehicle import AUTO, GUIDED, HOLD, RTL
@@ -178,6 +178,7 @@ def test_prearm_check_is_healthy_exactly_when_the_boat_can_arm():
 
 
 def test_parameters_go_out_with_their_wire_type_and_integer_writes_keep_it():
+    assert WIRE_TYPES == {name: getattr(mavlink, f"MAV_PARAM_TYPE_{name}") for name in WIRE_TYPES}
     loop = Loop()
     value, = loop.send(loop.gcs.mav.param_request_read_encode(1, 1, b"FENCE_ACTION", -1))
     assert (value.param_type, value.param_value) == (mavlink.MAV_PARAM_TYPE_INT8, 1.0)  # cast, as ArduPilot sends
