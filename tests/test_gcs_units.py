@@ -20,7 +20,7 @@ from autopilot.parameters import INDEX, PARAMS, ParameterTable, markdown
 from autopilot.params import (PARAM_CLASSES, WIRE_TYPES, BacksteppingGains, CompatParams, LosPidParams, RbfParams, TriggerParams,
                               VehicleParams)
 from autopilot.telemetry import DEFAULT_RATES_HZ, Streams
-from autopilot.vehicle import AUTO, GUIDED, HOLD, RTL
+from autopilot.vehicle import AUTO, GUIDED, HOLD, MODE_NAMES, RTL
 from bridge.link.transport import MemoryLink
 from bridge.scenario import load
 from bridge.link.wire import Codec, mavlink, read_setpoint
@@ -185,7 +185,7 @@ def test_parameters_go_out_with_their_wire_type_and_integer_writes_keep_it():
     value, = loop.send(loop.gcs.mav.param_set_encode(1, 1, b"COMPASS_DEV_ID", 131874, mavlink.MAV_PARAM_TYPE_INT32))
     assert (value.param_type, value.param_value) == (mavlink.MAV_PARAM_TYPE_INT32, 131874.0)
     old, text = loop.send(loop.gcs.mav.param_set_encode(1, 1, b"MODE3", 3, mavlink.MAV_PARAM_TYPE_INT8))
-    assert old.param_value == 10.0 and "not one of 0 4 10 11 15" in text.text  # only the boat's modes
+    assert old.param_value == 10.0 and f"not one of {' '.join(map(str, sorted(MODE_NAMES)))}" in text.text
     old, text = loop.send(loop.gcs.mav.param_set_encode(1, 1, b"FS_GCS_ENABLE", 1, mavlink.MAV_PARAM_TYPE_INT8))
     assert old.param_value == 0.0 and "outside [0, 0]" in text.text  # a fixed one: no such failsafe here
     value, = loop.send(loop.gcs.mav.param_request_read_encode(1, 1, b"WP_SPEED", -1))
