@@ -171,7 +171,10 @@ def test_prearm_check_is_healthy_exactly_when_the_boat_can_arm():
     assert not _sys_status(loop).onboard_control_sensors_health & prearm
     assert _arm(loop).result == mavlink.MAV_RESULT_FAILED
     assert _arm(loop, force=True).result == mavlink.MAV_RESULT_ACCEPTED  # ArduPilot's magic 21196
-    loop.node.vehicle.armed = False
+    loop.node.vehicle.armed = loop.node.vehicle.battery_failsafe = False
+    loop.node.vehicle.fence_breached = True
+    assert _arm(loop).result == mavlink.MAV_RESULT_FAILED
+    assert (mavlink.MAV_SEVERITY_CRITICAL, "PreArm: vehicle outside fence") in loop.node.vehicle.notices
     loop.send(loop.gcs.mav.param_set_encode(1, 1, b"ARMING_CHECK", 0, mavlink.MAV_PARAM_TYPE_INT32))
     assert _sys_status(loop).onboard_control_sensors_health & prearm
     assert _arm(loop).result == mavlink.MAV_RESULT_ACCEPTED
@@ -352,7 +355,7 @@ def _upload(loop, mission_type, items):
     return replies[0]
 
 
-def test_downloads_return_what_was_uploaded_but_home_and_progress_commands_steer_the_mission():
+def test_downloads_return_what_was_uploaded_and_progress_commands_steer_the_mission():
     loop = Loop()
     loop.steps(5)
     local, wp = mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_CMD_NAV_WAYPOINT
