@@ -17,9 +17,10 @@ from autopilot.ground_station import GroundStation
 from autopilot.mission import WaypointPath
 from autopilot.node import AutopilotNode
 from autopilot.parameters import INDEX, PARAMS, ParameterTable, markdown
-from autopilot.params import PARAM_CLASSES, BacksteppingGains, LosPidParams, RbfParams, TriggerParams, VehicleParams
+from autopilot.params import (PARAM_CLASSES, WIRE_TYPES, BacksteppingGains, CompatParams, LosPidParams, RbfParams, TriggerParams,
+                              VehicleParams)
 from autopilot.telemetry import DEFAULT_RATES_HZ, Streams
-from autopilot.vehicle import AUTO, GUIDED, HOLD, RTL
+from autopilot.vehicle import AUTO, GUIDED, HOLD, MODE_NAMES, RTL
 from bridge.link.transport import MemoryLink
 from bridge.scenario import load
 from bridge.link.wire import Codec, mavlink, read_setpoint
@@ -37,7 +38,7 @@ def test_ground_station_page_has_the_generated_parameter_table():
 
 
 def test_every_parameter_field_is_one_mavlink_parameter():
-    fields = sum(len(cls.__dataclass_fields__) for cls in (*PARAM_CLASSES, VehicleParams))
+    fields = sum(len(cls.__dataclass_fields__) for cls in (*PARAM_CLASSES, VehicleParams, CompatParams))
     assert len(PARAMS) == fields
     assert all(len(p.param_id) <= 16 and p.param_id.isascii() for p in PARAMS)
     assert len({p.param_id for p in PARAMS}) == len(PARAMS)
@@ -138,6 +139,60 @@ def test_disarmed_the_plant_gets_one_zero_setpoint_and_armed_again_control_resum
     loop.send(loop.gcs.mav.command_long_encode(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0))
     loop.steps(1)
     assert len(loop.applied) == n + 2 and loop.applied[-1] != (0.0, 0.0)  # fires at once against the zero held
+
+
+def _sys_status(loop):
+    m, = [m for f in loop.ground.reporter.frames(mavlink.MAVLINK_MSG_ID_SYS_STATUS) for m in loop.gcs.decode(f)]
+    return m
+
+
+def _arm(loop, force: bool = False):
+    return loop.send(loop.gcs.mav.command_long_encode(1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1,
+                                                      21196 if force else 0, 0, 0, 0, 0, 0))[0]
+
+
+def test_prearm_check_is_healthy_exactly_when_the_boat_can_arm():
+    """SYS_STATUS's PREARM_CHECK health (MAVSDK's is_armable, QGC's ready state) and the arm
+    command agree: before any telemetry neither, with telemetry both; ARMING_CHECK 0 skips the checks."""
+    prearm, sensors = mavlink.MAV_SYS_STATUS_PREARM_CHECK, mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO
+    loop = Loop(armed=False)
+    m = _sys_status(loop)
+    assert m.onboard_control_sensors_present & m.onboard_control_sensors_enabled & prearm
+    assert not m.onboard_control_sensors_health & (prearm | sensors)
+    ack = _arm(loop)
+    assert ack.result == mavlink.MAV_RESULT_FAILED and not loop.node.vehicle.armed
+    assert (mavlink.MAV_SEVERITY_CRITICAL, "PreArm: waiting for telemetry") in loop.node.vehicle.notices
+    loop.steps(3)
+    m = _sys_status(loop)
+    assert m.onboard_control_sensors_health & prearm and m.onboard_control_sensors_health & sensors
+    assert _arm(loop).result == mavlink.MAV_RESULT_ACCEPTED and loop.node.vehicle.armed
+    loop.node.vehicle.armed = False
+    loop.node.vehicle.battery_failsafe = True
+    assert not _sys_status(loop).onboard_control_sensors_health & prearm
+    assert _arm(loop).result == mavlink.MAV_RESULT_FAILED
+    assert _arm(loop, force=True).result == mavlink.MAV_RESULT_ACCEPTED  # ArduPilot's magic 21196
+    loop.node.vehicle.armed = loop.node.vehicle.battery_failsafe = False
+    loop.node.vehicle.fence_breached = True
+    assert _arm(loop).result == mavlink.MAV_RESULT_FAILED
+    assert (mavlink.MAV_SEVERITY_CRITICAL, "PreArm: vehicle outside fence") in loop.node.vehicle.notices
+    loop.send(loop.gcs.mav.param_set_encode(1, 1, b"ARMING_CHECK", 0, mavlink.MAV_PARAM_TYPE_INT32))
+    assert _sys_status(loop).onboard_control_sensors_health & prearm
+    assert _arm(loop).result == mavlink.MAV_RESULT_ACCEPTED
+
+
+def test_parameters_go_out_with_their_wire_type_and_integer_writes_keep_it():
+    assert WIRE_TYPES == {name: getattr(mavlink, f"MAV_PARAM_TYPE_{name}") for name in WIRE_TYPES}
+    loop = Loop()
+    value, = loop.send(loop.gcs.mav.param_request_read_encode(1, 1, b"FENCE_ACTION", -1))
+    assert (value.param_type, value.param_value) == (mavlink.MAV_PARAM_TYPE_INT8, 1.0)  # cast, as ArduPilot sends
+    value, = loop.send(loop.gcs.mav.param_set_encode(1, 1, b"COMPASS_DEV_ID", 131874, mavlink.MAV_PARAM_TYPE_INT32))
+    assert (value.param_type, value.param_value) == (mavlink.MAV_PARAM_TYPE_INT32, 131874.0)
+    old, text = loop.send(loop.gcs.mav.param_set_encode(1, 1, b"MODE3", 3, mavlink.MAV_PARAM_TYPE_INT8))
+    assert old.param_value == 10.0 and f"not one of {' '.join(map(str, sorted(MODE_NAMES)))}" in text.text
+    old, text = loop.send(loop.gcs.mav.param_set_encode(1, 1, b"FS_GCS_ENABLE", 1, mavlink.MAV_PARAM_TYPE_INT8))
+    assert old.param_value == 0.0 and "outside [0, 0]" in text.text  # a fixed one: no such failsafe here
+    value, = loop.send(loop.gcs.mav.param_request_read_encode(1, 1, b"WP_SPEED", -1))
+    assert value.param_type == mavlink.MAV_PARAM_TYPE_REAL32
 
 
 def test_parameter_write_takes_effect_at_the_next_control_step():
@@ -311,9 +366,13 @@ def test_downloads_return_what_was_uploaded_and_progress_commands_steer_the_miss
     v = loop.node.vehicle
     assert v.waypoints == ((1, (3.0, 0.0)), (3, (3.0, 3.0))) and v.mission_total == 3
     assert v.mission_speed == pytest.approx(0.3)
-    for seq, (frame, cmd, current, _, x, y, *_) in enumerate(items):
+    for seq, (frame, cmd, current, _, x, y, *_) in enumerate(items[1:], 1):
         got, = loop.send(loop.gcs.mav.mission_request_int_encode(1, 1, seq, 0))
         assert (got.frame, got.command, got.current, got.x, got.y) == (frame, cmd, current, x, y)
+    home, = loop.send(loop.gcs.mav.mission_request_int_encode(1, 1, 0, 0))  # item 0: home, as ArduPilot has it
+    lat, lon = to_global(0.0, 0.0, loop.ground.origin)
+    assert (home.frame, home.command, home.x, home.y) == (mavlink.MAV_FRAME_GLOBAL, wp, round(lat * 1e7), round(lon * 1e7))
+    assert not any("Item 0" in text for _, text in v.notices)  # item 0 was a waypoint at home: nothing lost
     got, = loop.send(loop.gcs.mav.mission_request_encode(1, 1, 1, 0))  # MISSION_REQUEST -> MISSION_ITEM, in m
     assert got.get_type() == "MISSION_ITEM" and got.x == pytest.approx(3.0)
     ack, = loop.send(loop.gcs.mav.command_long_encode(1, 1, mavlink.MAV_CMD_DO_SET_MISSION_CURRENT, 0, 3, 0, 0, 0, 0, 0, 0))
@@ -323,6 +382,20 @@ def test_downloads_return_what_was_uploaded_and_progress_commands_steer_the_miss
     assert ack.result == mavlink.MAV_RESULT_ACCEPTED and v.reference.speed == pytest.approx(0.4)
     ack, = loop.send(loop.gcs.mav.command_long_encode(1, 1, mavlink.MAV_CMD_DO_CHANGE_SPEED, 0, 1, 50.0, -1, 0, 0, 0, 0))
     assert ack.result == mavlink.MAV_RESULT_DENIED and v.reference.speed == pytest.approx(0.4)
+
+
+def test_a_first_waypoint_uploaded_as_item_0_is_not_flown_and_that_is_said_and_seen():
+    """MAVSDK's Mission plugin sends its first waypoint as item 0, which ArduPilot takes as home."""
+    loop = Loop()
+    loop.steps(5)
+    local, wp = mavlink.MAV_FRAME_LOCAL_NED, mavlink.MAV_CMD_NAV_WAYPOINT
+    assert _upload(loop, 0, [(local, wp, 0, 0, 20000, 0), (local, wp, 0, 0, 20000, 20000)]).type == \
+        mavlink.MAV_MISSION_ACCEPTED
+    v = loop.node.vehicle
+    assert v.waypoints == ((1, (2.0, 2.0)),)
+    assert (mavlink.MAV_SEVERITY_WARNING, "Item 0 is home, not flown: 2.0 m from home") in v.notices
+    got, = loop.send(loop.gcs.mav.mission_request_int_encode(1, 1, 0, 0))
+    assert got.frame == mavlink.MAV_FRAME_GLOBAL and (got.x, got.y) != (20000, 0)  # the download shows home there
 
 
 def test_fence_and_rally_lists_are_stored_and_bad_ones_refused_whole():
