@@ -36,9 +36,10 @@ from typing import Callable, Sequence
 from autopilot.battery import Battery
 from autopilot.fence import Fence
 from autopilot.mission import WaypointPath
-from autopilot.modes import AUTO, GUIDED, HOLD, MANUAL, MODE_NAMES, RTL  # noqa: F401  (the vehicle's modes, kept in a leaf)
 from autopilot.params import VehicleParams
 
+MANUAL, HOLD, AUTO, RTL, GUIDED = 0, 4, 10, 11, 15
+MODE_NAMES = {MANUAL: "MANUAL", HOLD: "HOLD", AUTO: "AUTO", RTL: "RTL", GUIDED: "GUIDED"}
 HOME = (0.0, 0.0)  # local North, East of home: the origin, as HOME_POSITION says
 CONVERGED_M = 0.25  # within this of the scenario's reference ...
 CONVERGED_FOR_S = 5.0  # ... for this long (vehicle time): "converged"

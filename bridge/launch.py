@@ -30,6 +30,7 @@ import dataclasses
 import json
 import os
 import queue
+import shlex
 import signal
 import subprocess
 import sys
@@ -188,8 +189,17 @@ class Telemetry:
     view_port: int = 0
 
 
+def run_meta(sc: Scenario, controller: str, clock: str, vessels: int) -> list[str]:
+    """msv-log's --meta options: what the MCAP's run record says about this run."""
+    seeds = {"seed_disturbance": (sc.random or {}).get("seed"), "seed_sensors": sc.sensors.get("seed")}
+    fields = {"scenario": sc.name, "controller": controller, "clock": clock, "vessels": vessels,
+              **{k: v for k, v in seeds.items() if v is not None},
+              "command": shlex.join(sys.argv)}  # the launching process's command line
+    return [a for k, v in fields.items() for a in ("--meta", f"{k}={v}")]
+
+
 def start_telemetry(kids: Children, out: Path, sc: Scenario, clock: str, tel: Telemetry,
-                    vessels: int = 1) -> tuple[subprocess.Popen, subprocess.Popen, int]:
+                    vessels: int = 1, controller: str = "paper") -> tuple[subprocess.Popen, subprocess.Popen, int]:
     """msv-bridge (publishing system ids 1..vessels) and one msv-log on a free loopback
     endpoint (and the view, if asked); returns the bridge, the logger and the bridge's UDP port."""
     endpoint = loopback(free_tcp_ports(1)[0])
@@ -202,7 +212,8 @@ def start_telemetry(kids: Children, out: Path, sc: Scenario, clock: str, tel: Te
     zenoh_line = wait_line(bridge, "ZENOH")
     tap_port = wait_ready(bridge, "msv-bridge")
     logger = kids.start(["bridge.telemetry.logger", "--connect", endpoint, *prefix, "--out", str(out / "telemetry"),
-                         "--scenario", sc.file, "--log-time", "sim" if clock == "lockstep" else "wall"],
+                         "--scenario", sc.file, "--log-time", "sim" if clock == "lockstep" else "wall",
+                         *run_meta(sc, controller, clock, vessels)],
                         drop_env=(CONFIG_ENV,))
     if wait_line(logger, "READY") is None or wait_line(bridge, "LOGGERS") is None:
         raise LaunchError("msv-bridge did not see the logger subscribe")
@@ -355,7 +366,7 @@ def run(sc: Scenario, controller: str, clock: str, out: Path,
         tap = ()
         gcs_args = [a for e in endpoints for a in ("--gcs", e)] or ["--no-gcs"]
         if telemetry:  # the plant taps its link to the bridge; the autopilot's ground-station streams go there too
-            bridge, logger, tap_port = start_telemetry(kids, out, sc, clock, telemetry, vessels)
+            bridge, logger, tap_port = start_telemetry(kids, out, sc, clock, telemetry, vessels, controller)
             tap = ("--tap", str(tap_port))
             gcs_args += ["--bridge", f"{LOOPBACK}:{tap_port}"]  # send-only: it takes no command
         fleet = [Vessel(k, vessel_dir(out, k)) for k in range(1, vessels + 1)]

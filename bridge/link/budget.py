@@ -11,9 +11,7 @@ signing adds 13 B to each. Per direction, per second:
 - autopilot -> plant: at worst a set-point every sample (the `periodic` controller does;
   the event trigger sends fewer), a TIMESYNC every sample in lockstep, HEARTBEAT.
 
-`check` says whether that fits a line at `baud` (8N1: baud/10 bytes a second). `sc` is a
-`bridge.scenario.Scenario` (read: sensor_period, sensor_every, sensing, sensors, link),
-passed in, not imported: the link layer imports nothing above it.
+`check` says whether that fits a line at `baud` (8N1: baud/10 bytes a second).
 """
 from __future__ import annotations
 
@@ -21,6 +19,7 @@ from dataclasses import dataclass, replace
 
 from bridge.link.serialline import bytes_per_second
 from bridge.link.wire import Codec, mavlink
+from bridge.scenario import Scenario
 
 SIGNATURE_BYTES = 13  # MAVLink 2 signature block: link id, 6-byte timestamp, 6-byte signature
 
@@ -54,7 +53,7 @@ class Plan:
     per_step: int  # lockstep: bytes down and up every step waits for (telemetry, ack; a set-point adds its own)
 
 
-def plan(sc, clock: str, signed: bool = False) -> Plan:
+def plan(sc: Scenario, clock: str, signed: bool = False) -> Plan:
     size = {k: n + (SIGNATURE_BYTES if signed else 0) for k, n in frame_sizes().items()}
     f_s, f_hb = 1.0 / sc.sensor_period, sc.link.heartbeat_rate
     ack = size["TIMESYNC"] if clock == "lockstep" else 0
@@ -68,7 +67,7 @@ def plan(sc, clock: str, signed: bool = False) -> Plan:
                 step + size["TIMESYNC"])
 
 
-def check(sc, clock: str, baud: int, signed: bool = False) -> str | None:
+def check(sc: Scenario, clock: str, baud: int, signed: bool = False) -> str | None:
     """None if the plan fits a line at `baud`; else why not, in one line naming the rates."""
     p, line = plan(sc, clock, signed), bytes_per_second(baud)
     if _fits(p, line):
@@ -87,7 +86,7 @@ def _fits(p: Plan, line: float) -> bool:
     return p.to_autopilot <= line and p.to_plant <= line
 
 
-def lockstep_ceiling(sc, baud: int, signed: bool = False) -> float:
+def lockstep_ceiling(sc: Scenario, baud: int, signed: bool = False) -> float:
     """About the most lockstep steps a second a line at `baud` carries: each step waits for its
     ODOMETRY to go down and its TIMESYNC to come up (steps with a set-point take longer)."""
     return bytes_per_second(baud) / plan(sc, "lockstep", signed).per_step

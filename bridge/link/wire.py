@@ -38,9 +38,8 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402  (dialect after MAVLINK20)
 
 from autopilot.geodesy import to_global, to_local  # noqa: E402
-from autopilot.modes import MODE_NAMES  # noqa: E402
+from autopilot.vehicle import MODE_NAMES  # noqa: E402
 from bridge.link.frames import SIGNED, Frames  # noqa: E402
-from bridge.link import signing as _signing  # noqa: E402
 
 VESSEL_SYSTEM_ID = 1
 AUTOPILOT_COMPONENT = mavlink.MAV_COMP_ID_AUTOPILOT1  # 1
@@ -168,14 +167,6 @@ class StepAck:
     last_setpoint_usec: int  # -1: no set-point sent yet
 
 
-class _MAVLink(mavlink.MAVLink):
-    """pymavlink's parser with the signing rules' check (`bridge.link.signing.verify`)
-    instead of its own, which records a frame's timestamp before the signature verifies."""
-
-    def check_signature(self, msgbuf, srcSystem: int, srcComponent: int) -> bool:
-        return _signing.verify(self.signing, msgbuf, srcSystem, srcComponent)
-
-
 class Codec:
     """Encoder and per-datagram decoder for one end of a link.
 
@@ -186,7 +177,7 @@ class Codec:
     """
 
     def __init__(self, system_id: int, component_id: int, fast: bool = True, v2_only: bool = False):
-        self.mav = _MAVLink(None, srcSystem=system_id, srcComponent=component_id)
+        self.mav = mavlink.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
         self.v2_only = v2_only
         self.mav.robust_parsing = True
         # the per-step frames packed and parsed in one pass; fast=False: all through pymavlink
@@ -445,6 +436,12 @@ KIND_FIELDS = {
                   "mode": ("string", "", "the autopilot's mode name (MANUAL, HOLD, AUTO, GUIDED) or the number"),
                   "system_status": ("string", "", "MAV_STATE_* name")},
     "tracking": {"value": ("number", "", "TRK_ERR in m; EVENTS_U, EVENTS_R, SETPOINTS as counts")},
+}
+TRACKING_VALUES = {  # the `value` of each tracking/<NAME> the autopilot sends (autopilot/telemetry.py)
+    "TRK_ERR": ("number", "m", "distance from the boat to the reference point"),
+    "EVENTS_U": ("number", "1", "surge trigger events so far"),
+    "EVENTS_R": ("number", "1", "yaw trigger events so far"),
+    "SETPOINTS": ("number", "1", "set-points sent so far"),
 }
 _MAVLINK_JSON_TYPE = {"char": "string", "float": "number", "double": "number"}
 

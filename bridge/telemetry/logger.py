@@ -4,8 +4,10 @@ The subscriber's callback only queues each sample (the zenoh thread never waits 
 disk); the main thread writes it to `DIR/telemetry.jsonl` (one JSON object a line) and
 `DIR/telemetry.mcap` (one channel per key, JSON messages, each channel with its kind's
 JSON Schema from `bridge.telemetry.schemas`, and beside them the Foxglove channels of
-`bridge.telemetry.scene`; unchunked, so every record is on disk as soon as it is
-flushed) and flushes both at least every `FLUSH_S`. `--log-time sim` puts the MCAP's
+`bridge.telemetry.scene`; chunked (zstd) with message and chunk indexes and a summary, each
+flush closing the chunk in progress, so every message is on disk once flushed; a
+`msv-hil run` metadata record (`--meta`, the project's version, the logger's command line)
+and the scenario file as an attachment) and flushes both at least every `FLUSH_S`. `--log-time sim` puts the MCAP's
 `log_time` on simulated time (lockstep runs), `publish_time` staying the bridge's wall
 clock. It keeps each vessel's final manifest (`<p>/<id>/manifest`) and answers gets for
 it while it runs, and writes them to `DIR/manifest.json`. Killed
@@ -22,15 +24,17 @@ import argparse
 import json
 import os
 import queue
+import shlex
 import sys
 import time
 from collections import Counter
+from importlib import metadata
 from pathlib import Path
 
 import zenoh
 from mcap.exceptions import McapError
 from mcap.reader import NonSeekingReader
-from mcap.writer import Writer
+from mcap.writer import CompressionType, Writer
 
 from bridge import scenario as scenarios
 from bridge.config import ConfigError
@@ -40,6 +44,8 @@ from bridge.telemetry.schemas import encoded, schema_for_key
 from bridge.telemetry.session import add_options, open_session, prefix_keys
 
 FLUSH_S = 0.5
+CHUNK_BYTES = 1 << 20  # a chunk is closed at this size or at a flush, whichever comes first
+RUN_METADATA = "msv-hil run"  # the MCAP metadata record's name
 FOXGLOVE_EVERY_S = 0.05  # pose, fix and tf in the MCAP: one per this many simulated seconds
 _ANY_JSON = json.dumps({"type": "object", "description": "JSON without a schema of ours"}).encode()
 
@@ -92,15 +98,21 @@ class KeyTally:
 class TelemetryLog:
     """The two files and the tallies; `write` one sample, `flush`, `close`."""
 
-    def __init__(self, out: Path, sim_time: bool = False, scene: Scene | None = None):
+    def __init__(self, out: Path, sim_time: bool = False, scene: Scene | None = None,
+                 run: dict[str, str] | None = None, scenario_file: str | None = None):
         out.mkdir(parents=True, exist_ok=True)
         self.out = out
         self.log_time = SampleClock(sim_time)
         self.scene = scene or Scene(every=FOXGLOVE_EVERY_S)
         self.jsonl = open(out / "telemetry.jsonl", "w", encoding="utf-8")
         self.mcap_file = open(out / "telemetry.mcap", "wb")
-        self.mcap = Writer(self.mcap_file, use_chunking=False)
+        self.mcap = Writer(self.mcap_file, chunk_size=CHUNK_BYTES, compression=CompressionType.ZSTD)
         self.mcap.start(profile="", library="msv-log")
+        self.mcap.add_metadata(RUN_METADATA, run_metadata(run or {}, scenario_file))
+        if scenario_file and Path(scenario_file).is_file():
+            data = Path(scenario_file).read_bytes()
+            now = time.time_ns()
+            self.mcap.add_attachment(now, now, Path(scenario_file).name, "application/toml", data)
         self.schemas: dict[str, int] = {}  # schema name -> id
         self.channels: dict[str, int] = {}
         self.keys: dict[str, KeyTally] = {}
@@ -196,7 +208,7 @@ class TelemetryLog:
             return
         try:
             self.jsonl.flush()
-            self.mcap_file.flush()
+            self.mcap.flush()  # closes the chunk in progress: on disk, indexed
         except OSError as exc:
             self._fail(exc)
 
@@ -247,6 +259,28 @@ class TelemetryLog:
         query.drop()
 
 
+def project_version() -> str:
+    try:
+        return metadata.version("msv-hil")
+    except metadata.PackageNotFoundError:
+        return "unknown"
+
+
+def run_metadata(run: dict[str, str], scenario_file: str | None) -> dict[str, str]:
+    """The MCAP's run record: what the launcher says (`--meta`: scenario, controller, seeds,
+    clock, vessels, its command line), the project's version, and this logger's command line."""
+    return {"version": project_version(), **({"scenario_file": Path(scenario_file).name} if scenario_file else {}),
+            **run, "logger_command": shlex.join([Path(sys.argv[0]).name, *sys.argv[1:]])}
+
+
+def meta_item(text: str) -> tuple[str, str]:
+    """argparse type of --meta: KEY=VALUE."""
+    key, sep, value = text.partition("=")
+    if not sep or not key:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected KEY=VALUE")
+    return key, value
+
+
 def read_jsonl(path: str | Path) -> list[dict]:
     """The records of a JSON Lines log, without a last line cut off by a kill."""
     out = []
@@ -279,6 +313,9 @@ def parser() -> argparse.ArgumentParser:
                    help="MCAP log_time: receive time (wall) or the samples' simulated time (sim, for lockstep runs)")
     p.add_argument("--scenario", help="the run's scenario: adds the reference path and the force channels")
     p.add_argument("--out", required=True, help="directory for telemetry.jsonl, telemetry.mcap, telemetry-summary.json")
+    p.add_argument("--meta", action="append", type=meta_item, default=[], metavar="KEY=VALUE",
+                   help="a field of the MCAP's 'msv-hil run' metadata record (repeatable; msv-hil run gives "
+                        "scenario, controller, seeds, clock, vessels and its command line)")
     p.add_argument("--name", default=str(os.getpid()), help="this logger's name in its liveliness token <prefix>-log/<name>")
     add_options(p)
     return p
@@ -301,7 +338,8 @@ def main(argv: list[str] | None = None) -> int:
         inbox.put((str(s.key_expr), str(s.encoding), s.payload.to_bytes(), time.time_ns()))
 
     try:
-        log = TelemetryLog(Path(args.out), args.log_time == "sim", scene)
+        log = TelemetryLog(Path(args.out), args.log_time == "sim", scene, dict(args.meta),
+                           scene.scenario.file if scene.scenario else None)
         subs = [session.declare_subscriber(k, arrived) for k in keys]
         manifests = session.declare_queryable(f"{args.key_prefix}/*/manifest", log.answer)
         token = session.liveliness().declare_token(f"{prefix_keys(args.key_prefix).log}/{args.name}")

@@ -5,11 +5,15 @@ decoded from JSON) into Foxglove messages (the foxglove-sdk's own types, protobu
 derived JSON records, each with its topic:
 
 - `state` -> `/<p>/<id>/fix` (foxglove.LocationFix, about `origin`), `/<p>/<id>/pose`
-  (foxglove.PoseInFrame in frame `ned`), `/tf` (foxglove.FrameTransform `ned` ->
-  `<p>/<id>/base`; and `map` -> `ned`, a half turn about North, so that the 3D panel's
-  `map` frame has z up), and every TRACK_PERIOD_S of simulated time `/<p>/<id>/track`
-  and `/<p>/<id>/reference` (foxglove.SceneUpdate: the track so far; the scenario's
-  reference path REFERENCE_SPAN_S behind and ahead, and the reference point now);
+  (foxglove.PoseInFrame in frame `ned`), `/<p>/<id>/tf` (foxglove.FrameTransform `ned` ->
+  `<p>/<id>/base`; one channel per vessel, so that each is monotonic in time in a fleet),
+  `/<p>/<id>/tf_static` (`map` -> `ned`, a half turn about North, so that the 3D panel's
+  `map` frame has z up; every TRACK_PERIOD_S, so that a seek finds it), and every TRACK_PERIOD_S of simulated time
+  `/<p>/<id>/track` and `/<p>/<id>/reference` (foxglove.SceneUpdate: the track so far;
+  the scenario's reference path REFERENCE_SPAN_S behind and ahead, and the reference
+  point now). Every field Foxglove's JSON schemas require is filled (covariance unknown,
+  zero translation, identity poses, lifetime 0: until replaced), so the messages stay
+  valid when re-encoded to JSON;
 - `setpoint` -> `/<p>/<id>/force` (JSON, FORCE_FIELDS): the held command in N and N·m,
   the force the erf saturation applies, the asymmetric bounds, and which channel's
   trigger fired;
@@ -25,8 +29,9 @@ import math
 import time
 from collections import deque
 
-from foxglove.messages import (Color, FrameTransform, LinePrimitive, LocationFix, Log, LogLevel, Point3, Pose,
-                               PoseInFrame, Quaternion, SceneEntity, SceneUpdate, SpherePrimitive, Timestamp, Vector3)
+from foxglove.messages import (Color, Duration, FrameTransform, LinePrimitive, LocationFix, Log, LogLevel, Point3,
+                               Pose, PoseInFrame, Quaternion, SceneEntity, SceneUpdate, SpherePrimitive, Timestamp,
+                               Vector3)
 
 from autopilot.geodesy import DEFAULT_ORIGIN, to_global
 from autopilot.reference import reference_from
@@ -36,10 +41,15 @@ from bridge.telemetry.schemas import object_schema
 from plant_sim.saturation import saturate
 
 TRACK_PERIOD_S = 0.5  # simulated s between track and reference-path updates
+TRACK_PERIOD_NS = round(TRACK_PERIOD_S * 1e9)
 TRACK_POINTS = 4000  # newest positions kept in the track
 REFERENCE_SPAN_S = 20.0  # reference path drawn this long behind and ahead of now
 REFERENCE_STEP_S = 0.25
 _MAP_TO_NED = Quaternion(x=1.0, y=0.0, z=0.0, w=0.0)  # half turn about North: z down -> z up
+_ZERO = Vector3(x=0.0, y=0.0, z=0.0)
+_IDENTITY = Pose(position=_ZERO, orientation=Quaternion(x=0.0, y=0.0, z=0.0, w=1.0))
+_UNKNOWN_COVARIANCE = [0.0] * 9  # with position_covariance_type Unknown
+_FOREVER = Duration(sec=0, nsec=0)  # a SceneEntity's lifetime: until replaced
 _LEVELS = {"EMERGENCY": LogLevel.Fatal, "ALERT": LogLevel.Fatal, "CRITICAL": LogLevel.Fatal, "ERROR": LogLevel.Error,
            "WARNING": LogLevel.Warning, "NOTICE": LogLevel.Info, "INFO": LogLevel.Info, "DEBUG": LogLevel.Debug}
 FORCE_FIELDS = {
@@ -77,6 +87,12 @@ class SampleClock:
         return self.latest.get(vessel, max(self.latest.values(), default=0))
 
 
+def due(last_ns: int | None, t_ns: int, every_ns: int) -> bool:
+    """A thinned channel's next message is due at `t_ns` (whole ns, so that 100 Hz samples
+    thinned to 0.05 s give exactly every fifth, not every sixth after a rounding)."""
+    return last_ns is None or t_ns - last_ns >= every_ns
+
+
 def timestamp(t_ns: int) -> Timestamp:
     return Timestamp(sec=t_ns // 1_000_000_000, nsec=t_ns % 1_000_000_000)
 
@@ -87,9 +103,9 @@ def yaw(psi: float) -> Quaternion:
 
 class _Vessel:
     def __init__(self):
-        self.last_pose_t = -math.inf
+        self.last_pose_ns = None  # simulated time (ns) of the last pose, fix and tf
         self.last_pose_wall = -math.inf
-        self.last_track_t = -math.inf
+        self.last_track_ns = None
         self.track: deque[Point3] = deque(maxlen=TRACK_POINTS)
         self.command = None  # last (u_cmd, r_cmd)
         self.mode = None
@@ -97,7 +113,7 @@ class _Vessel:
 
 class Scene:
     """Per-rig state (tracks, last commands, modes); `every` > 0 thins pose, fix and tf to one per
-    `every` simulated seconds (the logger's MCAP), `every_wall` > 0 to one per `every_wall`
+    `every` simulated seconds (the sample's `t_sim`, or its timeline time if it has none) (the logger's MCAP), `every_wall` > 0 to one per `every_wall`
     seconds of this process's clock (the live view: a lockstep run goes far faster than a
     screen needs, and the view must not take the loop's CPU)."""
 
@@ -106,9 +122,19 @@ class Scene:
         self.scenario = scenario
         self.reference = reference_from(scenario.reference) if scenario else None
         self.origin = origin
-        self.every = every
+        self.every_ns = round(every * 1e9)  # thinning in whole ns: 0.06 - 0.01 is not < 0.05
         self.every_wall = every_wall
         self.vessels: dict[str, _Vessel] = {}
+
+    def topics(self, base: str) -> list[tuple[str, type]]:
+        """(topic, message type) of every Foxglove channel of vessel `base` (`/<p>/<id>`)."""
+        out = [(f"{base}/fix", LocationFix), (f"{base}/pose", PoseInFrame), (f"{base}/tf", FrameTransform),
+               (f"{base}/tf_static", FrameTransform), (f"{base}/track", SceneUpdate), (f"{base}/log", Log)]
+        if self.reference is not None:
+            out.append((f"{base}/reference", SceneUpdate))
+        if self.scenario is not None:
+            out.append((f"{base}/force", dict))
+        return out
 
     def reset(self) -> None:
         """Forget tracks and commands (a replay that seeks)."""
@@ -134,41 +160,44 @@ class Scene:
         return []
 
     def _state(self, base: str, vessel: _Vessel, s: dict, t_ns: int) -> list:
-        t = s.get("t_sim") or t_ns * 1e-9
+        t_sim = s.get("t_sim")  # 0.0 is a time: only a sample without one takes its timeline time
+        t = round(t_sim * 1e9) if isinstance(t_sim, (int, float)) else t_ns
         out = []
         now = time.monotonic() if self.every_wall else 0.0
-        if t - vessel.last_pose_t >= self.every and now - vessel.last_pose_wall >= self.every_wall:
-            vessel.last_pose_t, vessel.last_pose_wall = t, now
+        if due(vessel.last_pose_ns, t, self.every_ns) and now - vessel.last_pose_wall >= self.every_wall:
+            vessel.last_pose_ns, vessel.last_pose_wall = t, now
             stamp = timestamp(t_ns)
             x, y, psi = s["x"], s["y"], s["psi"]
             lat, lon = to_global(x, y, self.origin)
             out += [(f"{base}/fix", LocationFix(timestamp=stamp, frame_id=f"{base[1:]}/base", latitude=lat,
-                                                longitude=lon, heading=psi)),
+                                                longitude=lon, heading=psi,
+                                                position_covariance=_UNKNOWN_COVARIANCE)),
                     (f"{base}/pose", PoseInFrame(timestamp=stamp, frame_id="ned", pose=Pose(
                         position=Vector3(x=x, y=y, z=0.0), orientation=yaw(psi)))),
-                    ("/tf", FrameTransform(timestamp=stamp, parent_frame_id="ned", child_frame_id=f"{base[1:]}/base",
-                                           translation=Vector3(x=x, y=y, z=0.0), rotation=yaw(psi)))]
-        if t - vessel.last_track_t >= TRACK_PERIOD_S:
-            vessel.last_track_t = t
+                    (f"{base}/tf", FrameTransform(timestamp=stamp, parent_frame_id="ned",
+                                                  child_frame_id=f"{base[1:]}/base",
+                                                  translation=Vector3(x=x, y=y, z=0.0), rotation=yaw(psi)))]
+        if due(vessel.last_track_ns, t, TRACK_PERIOD_NS):
+            vessel.last_track_ns = t
             vessel.track.append(Point3(x=s["x"], y=s["y"], z=0.0))
-            out += self._slow(base, vessel, t, t_ns)
+            out += self._slow(base, vessel, t * 1e-9, t_ns)
         return out
 
     def _slow(self, base: str, vessel: _Vessel, t: float, t_ns: int) -> list:
         stamp = timestamp(t_ns)
-        out = [("/tf", FrameTransform(timestamp=stamp, parent_frame_id="map", child_frame_id="ned",
-                                      rotation=_MAP_TO_NED)),
+        out = [(f"{base}/tf_static", FrameTransform(timestamp=stamp, parent_frame_id="map", child_frame_id="ned",
+                                             translation=_ZERO, rotation=_MAP_TO_NED)),
                (f"{base}/track", SceneUpdate(entities=[SceneEntity(
-                   timestamp=stamp, frame_id="ned", id=f"{base}/track", lines=[LinePrimitive(
-                       thickness=2.0, scale_invariant=True, points=list(vessel.track),
+                   timestamp=stamp, frame_id="ned", id=f"{base}/track", lifetime=_FOREVER, lines=[LinePrimitive(
+                       pose=_IDENTITY, thickness=2.0, scale_invariant=True, points=list(vessel.track),
                        color=Color(r=0.2, g=0.6, b=1.0, a=1.0))])]))]
         if self.reference is not None:
             n = int(REFERENCE_SPAN_S / REFERENCE_STEP_S)
             path = [self.reference(max(0.0, t + k * REFERENCE_STEP_S))[:2] for k in range(-n, n + 1)]
             x_r, y_r = self.reference(t)[:2]
             out.append((f"{base}/reference", SceneUpdate(entities=[SceneEntity(
-                timestamp=stamp, frame_id="ned", id=f"{base}/reference",
-                lines=[LinePrimitive(thickness=1.5, scale_invariant=True,
+                timestamp=stamp, frame_id="ned", id=f"{base}/reference", lifetime=_FOREVER,
+                lines=[LinePrimitive(pose=_IDENTITY, thickness=1.5, scale_invariant=True,
                                      points=[Point3(x=a, y=b, z=0.0) for a, b in path],
                                      color=Color(r=1.0, g=0.5, b=0.0, a=0.9))],
                 spheres=[SpherePrimitive(pose=Pose(position=Vector3(x=x_r, y=y_r, z=0.0), orientation=yaw(0.0)),

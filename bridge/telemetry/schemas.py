@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 from functools import lru_cache
 
-from bridge.link.wire import ENVELOPE_FIELDS, KIND_FIELDS, mavlink_fields, sample_kind
+from bridge.link.wire import ENVELOPE_FIELDS, KIND_FIELDS, TRACKING_VALUES, mavlink_fields, sample_kind
 
 DRAFT = "https://json-schema.org/draft/2020-12/schema"
 _COUNTS = {"type": "object", "additionalProperties": {"type": "integer"}}
@@ -61,21 +61,27 @@ def object_schema(title: str, fields: dict, description: str) -> dict:
 
 @lru_cache(maxsize=None)
 def payload_schema(kind: str) -> dict:
-    """The schema of samples on <prefix>/<sysid>/<kind> (`tracking/<NAME>` shares `tracking`'s).
+    """The schema of samples on <prefix>/<sysid>/<kind> (`tracking/<NAME>`: `msv.tracking.<NAME>`,
+    its value's unit, for the names the autopilot sends; `msv.tracking` for others).
     KeyError for a kind that is neither ours nor a MAVLink message."""
     base = sample_kind(kind)
+    name = kind.partition("/")[2]
+    if base == "tracking" and name in TRACKING_VALUES:
+        return _schema(f"msv.tracking.{name}", {**ENVELOPE_FIELDS, "value": TRACKING_VALUES[name]}, True)
     fields = KIND_FIELDS.get(base)
     if fields is None:
         try:
             fields = mavlink_fields(base)
         except AttributeError:
             raise KeyError(kind) from None
-    schema = object_schema(f"msv.{base}", {**ENVELOPE_FIELDS, **fields},
-                     f"msv-hil telemetry sample of kind {base} (docs/telemetry.md)")
-    if base not in KIND_FIELDS:  # t_sim is filled only for messages that carry a time
-        schema["required"] = [k for k in schema["required"] if k not in ("t_sim", "t_plant_wall")]
-    else:
-        schema["required"] = [k for k in schema["required"] if k != "t_plant_wall"]
+    return _schema(f"msv.{base}", {**ENVELOPE_FIELDS, **fields}, base in KIND_FIELDS)
+
+
+def _schema(title: str, fields: dict, ours: bool) -> dict:
+    schema = object_schema(title, fields, f"msv-hil telemetry sample {title} (docs/telemetry.md)")
+    # t_sim is filled only for MAVLink messages that carry a time; t_plant_wall only on the plant's
+    optional = ("t_plant_wall",) if ours else ("t_sim", "t_plant_wall")
+    schema["required"] = [k for k in schema["required"] if k not in optional]
     return schema
 
 

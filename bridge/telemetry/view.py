@@ -36,39 +36,111 @@ from mcap.reader import NonSeekingReader
 from bridge import scenario as scenarios
 from bridge.config import ConfigError
 from bridge.stopping import die_with_launcher, event_on_signals
-from bridge.telemetry.logger import read_jsonl
+from bridge.link.wire import KIND_FIELDS, TRACKING_VALUES
+from bridge.telemetry.logger import FOXGLOVE_EVERY_S, read_jsonl
 from bridge.telemetry.scene import FORCE_SCHEMA, SampleClock, Scene
+from bridge.telemetry.publisher import system_ids
 from bridge.telemetry.schemas import schema_for_key
 from bridge.telemetry.session import CONFIG_ENV, add_options, open_session, prefix_keys
 
 TIME_PERIOD_S = 0.1  # how often the server's clock is sent to clients
 POSE_PERIOD_S = 0.02  # fix, pose and tf: at most 50 a second per vessel (every sample stays on its own channel)
+LIVE_BACKLOG = 8192  # messages queued per client before the server drops its oldest (the SDK's default: 1024)
+
+
+LATCHED = ("/event", "/manifest", "/log", "/tf_static", "/stats")  # one-shot channels: a late client gets the last
+HOLD_S = 2.0  # a channel's first seconds: what it logs while nobody subscribes is kept for its first subscribers
+HOLD_MAX = 1000
 
 
 class Channels:
-    """The server's channels, made on first use: JSON ones with a schema, Foxglove ones by type."""
+    """The server's channels: made up front for the keys a run will have (`prepare`) or on first
+    use; JSON ones with a schema, Foxglove ones by type. The last message of a one-shot channel
+    (LATCHED) goes to each client that subscribes to it later; what a new channel logs in its
+    first HOLD_S while it has no subscriber is sent to its first subscribers (a client connected
+    before a channel existed still gets its seq 0)."""
 
     def __init__(self, context: foxglove.Context):
         self.context = context
         self.by_topic: dict[str, object] = {}
+        self.lock = threading.Lock()  # the logging thread against the server's on_subscribe
+        self.latched: dict[str, tuple[bytes, int]] = {}
+        self.held: dict[str, list[tuple[bytes, int]]] = {}
+        self.born: dict[str, float] = {}
 
     def channel(self, topic: str, message):
         channel = self.by_topic.get(topic)
         if channel is None:
-            channel = self.by_topic[topic] = self._make(topic, message)
+            with self.lock:
+                channel = self.by_topic[topic] = self._make(topic, message)
+                self.born[topic] = time.monotonic()
+                self.held[topic] = []
         return channel
+
+    def prepare(self, topics) -> None:
+        """Advertise (topic, message or type) pairs now, before any sample: a client that connects
+        before the run subscribes to them before their first message."""
+        for topic, message in topics:
+            self.channel(topic, message)
 
     def log(self, topic: str, message, t_ns: int) -> None:
         channel = self.channel(topic, message)
-        if isinstance(message, dict):
-            message = json.dumps(message).encode()
-        channel.log(message, log_time=t_ns)
+        data = json.dumps(message).encode() if isinstance(message, dict) else \
+            message if isinstance(message, bytes) else message.encode()
+        with self.lock:
+            channel.log(data, log_time=t_ns)
+            if topic.endswith(LATCHED):
+                self.latched[topic] = (data, t_ns)
+            held = self.held.get(topic)
+            if held is not None:
+                if time.monotonic() - self.born[topic] > HOLD_S or len(held) >= HOLD_MAX:
+                    del self.held[topic]
+                elif not channel.has_sinks():
+                    held.append((data, t_ns))
+
+    def on_subscribe(self, client, view) -> None:
+        """The server's listener: the held messages of a young channel, then the latched one."""
+        with self.lock:
+            channel = self.by_topic.get(view.topic)
+            if channel is None:
+                return
+            sent = self.held.get(view.topic, [])
+            for data, t in sent:
+                channel.log(data, log_time=t, sink_id=client.id)
+            latched = self.latched.get(view.topic)
+            if latched is not None and (not sent or sent[-1] != latched):
+                channel.log(latched[0], log_time=latched[1], sink_id=client.id)
 
     def _make(self, topic: str, message):
-        if isinstance(message, (bytes, dict)):
-            schema = FORCE_SCHEMA if isinstance(message, dict) else schema_for_key(topic)
+        kind = message if isinstance(message, type) else type(message)
+        if kind in (bytes, dict):
+            schema = FORCE_SCHEMA if kind is dict else schema_for_key(topic)
             return foxglove.Channel(topic, schema=schema or {"type": "object"}, context=self.context)
-        return getattr(foxglove.channels, type(message).__name__ + "Channel")(topic, context=self.context)
+        return getattr(foxglove.channels, kind.__name__ + "Channel")(topic, context=self.context)
+
+
+class Listener:
+    """The SDK's ServerListener: every callback it makes (a missing one is logged as an error per
+    call), subscribing through `Channels.on_subscribe`."""
+
+    def __init__(self, channels: Channels):
+        self.channels = channels
+
+    def on_subscribe(self, client, channel) -> None:
+        self.channels.on_subscribe(client, channel)
+
+    def on_unsubscribe(self, client, channel) -> None:
+        pass
+
+
+def vessel_topics(prefix: str, sysid: int, scene: Scene, bridge: str = "main") -> list[tuple[str, type]]:
+    """The channels a vessel of a run has for certain: its keys of our kinds, its manifest, the
+    bridge's stats and its Foxglove channels (the MAVLink kinds of the ground-station stream are
+    made on first use)."""
+    base = f"{prefix}/{sysid}"
+    kinds = [*(k for k in KIND_FIELDS if k != "tracking"), *(f"tracking/{n}" for n in TRACKING_VALUES), "manifest"]
+    return [*((f"{base}/{k}", bytes) for k in kinds), (f"{prefix_keys(prefix).bridge}/{bridge}/stats", bytes),
+            *scene.topics("/" + base)]
 
 
 class View:
@@ -144,11 +216,12 @@ def recorded(path: Path, clock: SampleClock) -> list[tuple[int, str, bytes]]:
     return out
 
 
-class Player:
+class Player(Listener):
     """Plays `records` through `view` at `speed` x the timeline; Foxglove's playback bar drives it
     through `on_playback_control_request` (the SDK's ServerListener)."""
 
     def __init__(self, records: list, view: View, speed: float, paused: bool):
+        super().__init__(view.channels)
         self.records = records
         self.times = [r[0] for r in records]
         self.view = view
@@ -223,7 +296,10 @@ def replay(args, view: View, stopping: threading.Event) -> int:
         raise ConfigError(args.replay, "--replay", "no telemetry samples in it")
     advertise(records, view)
     player = Player(records, view, args.speed, args.paused)
-    server = start(args, view.channels.context, listener=player, time_range=(records[0][0], records[-1][0]))
+    # at --speed 0 each client's backlog holds the whole replay: a slow client falls behind, it loses nothing
+    backlog = len(records) * 4 if args.speed == 0 else None
+    server = start(args, view.channels.context, listener=player, time_range=(records[0][0], records[-1][0]),
+                   backlog=backlog)
     player.server = server
     try:
         announce(server, args.host)
@@ -236,10 +312,10 @@ def replay(args, view: View, stopping: threading.Event) -> int:
 
 
 # -- the server ----------------------------------------------------------------------------
-def start(args, context: foxglove.Context, listener=None, time_range=None):
+def start(args, context: foxglove.Context, listener, time_range=None, backlog: int | None = None):
     return foxglove.start_server(name="msv-hil", host=args.host, port=args.port, context=context,
                                  capabilities=[Capability.Time], server_listener=listener,
-                                 playback_time_range=time_range)
+                                 playback_time_range=time_range, message_backlog_size=backlog or LIVE_BACKLOG)
 
 
 def announce(server, host: str) -> None:
@@ -256,6 +332,8 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--host", default="127.0.0.1", help="address to serve on (default loopback only)")
     p.add_argument("--port", type=int, default=8765, help="WebSocket port (0: a free one; default 8765)")
     p.add_argument("--scenario", default="paper", help="the run's scenario: reference path and actuator bounds")
+    p.add_argument("--system-ids", type=system_ids, metavar="IDS",
+                   help="live: the run's vessels (e.g. 1-3): their channels are advertised before the first sample")
     add_options(p)
     return p
 
@@ -273,12 +351,16 @@ def serve(args: argparse.Namespace) -> int:
         if not (args.replay or args.connect or args.listen or args.zenoh_config or os.environ.get(CONFIG_ENV)):
             raise ConfigError("command line", "--connect", "give the bridge's endpoint (msv-hil run prints it; "
                               "DIR/telemetry/join.json), or --replay FILE")
-        view = View(Channels(foxglove.Context()), Scene(scenarios.load(args.scenario), every_wall=POSE_PERIOD_S),
-                    SampleClock(args.time == "sim"))
+        scenario = scenarios.load(args.scenario)
+        # a replay thins on the timeline as msv-log does (the file's rates); live, on this process's clock
+        scene = Scene(scenario, every=FOXGLOVE_EVERY_S) if args.replay else Scene(scenario, every_wall=POSE_PERIOD_S)
+        view = View(Channels(foxglove.Context()), scene, SampleClock(args.time == "sim"))
         stopping = event_on_signals()
         if args.replay:
             return replay(args, view, stopping)
-        server = start(args, view.channels.context)
+        for sysid in sorted(args.system_ids or ()):
+            view.channels.prepare(vessel_topics(args.key_prefix, sysid, scene))
+        server = start(args, view.channels.context, Listener(view.channels))
         try:
             return live(args, server, view, stopping)
         finally:
