@@ -206,8 +206,9 @@ def start_telemetry(kids: Children, out: Path, sc: Scenario, clock: str, tel: Te
     (out / "telemetry").mkdir(parents=True, exist_ok=True)
     prefix = ["--key-prefix", tel.key_prefix]
     extra = [a for e in tel.listen for a in ("--listen", e)] + [a for e in tel.connect for a in ("--connect", e)]
-    bridge = kids.start(["bridge.telemetry.publisher", "--listen", endpoint, *extra, *prefix, "--await-loggers", "1",
-                         "--system-ids", f"1-{vessels}",
+    subscribers = 2 if tel.view else 1  # the logger and the view: each must see every sample from seq 0
+    bridge = kids.start(["bridge.telemetry.publisher", "--listen", endpoint, *extra, *prefix, "--await-loggers",
+                         str(subscribers), "--system-ids", f"1-{vessels}",
                          "--stats", str(out / "telemetry" / "bridge.json")])
     zenoh_line = wait_line(bridge, "ZENOH")
     tap_port = wait_ready(bridge, "msv-bridge")
@@ -215,18 +216,18 @@ def start_telemetry(kids: Children, out: Path, sc: Scenario, clock: str, tel: Te
                          "--scenario", sc.file, "--log-time", "sim" if clock == "lockstep" else "wall",
                          *run_meta(sc, controller, clock, vessels)],
                         drop_env=(CONFIG_ENV,))
-    if wait_line(logger, "READY") is None or wait_line(bridge, "LOGGERS") is None:
-        raise LaunchError("msv-bridge did not see the logger subscribe")
     join = {"endpoints": json.loads(zenoh_line.split(" ", 1)[1]) if zenoh_line else [endpoint],
             "loopback_endpoint": endpoint, "key_prefix": tel.key_prefix, "keys": f"{tel.key_prefix}/**",
             "zenoh_config": os.environ.get(CONFIG_ENV) or None}
-    if tel.view:
+    if tel.view:  # its channels advertised before any sample: a client that connects at once gets seq 0
         view = kids.start(["bridge.telemetry.view", "--connect", endpoint, *prefix, "--scenario", sc.file,
-                           "--port", str(tel.view_port)], drop_env=(CONFIG_ENV,))
+                           "--port", str(tel.view_port), "--system-ids", f"1-{vessels}"], drop_env=(CONFIG_ENV,))
         line = wait_line(view, "VIEW")
         if line is None:
             raise LaunchError("msv-hil view did not start", 2 if view.poll() == 2 else 1)
         join["view"] = line.split()[1]
+    if wait_line(logger, "READY") is None or wait_line(bridge, "LOGGERS") is None:
+        raise LaunchError("msv-bridge did not see the logger" + (" and the view" if tel.view else "") + " subscribe")
     (out / "telemetry" / "join.json").write_text(json.dumps(join, indent=2))
     print(f"msv-hil: telemetry on zenoh {', '.join(join['endpoints'])}, keys {join['keys']}"
           + (f"; live view {join['view']}" if "view" in join else ""), file=sys.stderr, flush=True)

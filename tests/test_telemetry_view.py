@@ -22,26 +22,19 @@ import jsonschema
 import pytest
 import zenoh
 from foxglove.messages import LocationFix, Timestamp
-from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 from mcap.reader import make_reader
 
 from autopilot.geodesy import DEFAULT_ORIGIN, to_global
 from bridge.benchmarks.ws_client import FoxgloveClient
 from bridge.link.transport import Tap, free_tcp_ports
-from bridge.link.wire import PLANT_COMPONENT, Codec
+from bridge.link.wire import AUTOPILOT_COMPONENT, PLANT_COMPONENT, Codec, mavlink
 from bridge.telemetry.session import config, loopback
+from tests.foxglove_json import decoder
+from tests.foxglove_json import validate as validate_foxglove
 from tests.procs import Procs
 from tests.test_telemetry import start_bridge, summary_of
 
 TIMED = ("attitude", "local_position_ned", "global_position_int", "actuator_control_target", "home_position")
-
-
-def decoder(schema_name: str, schema_data: bytes):
-    """A protobuf class for a Foxglove schema from the FileDescriptorSet the SDK sends."""
-    pool = descriptor_pool.DescriptorPool()
-    for f in descriptor_pb2.FileDescriptorSet.FromString(schema_data).file:
-        pool.Add(f)
-    return message_factory.GetMessageClass(pool.FindMessageTypeByName(schema_name))
 
 
 _validators: dict[bytes, jsonschema.Draft202012Validator] = {}
@@ -111,7 +104,8 @@ def test_live_view_serves_every_channel_with_its_schema(watched_run):
     client = watched_run["client"]
     assert client.subprotocol == "foxglove.sdk.v1" and "time" in client.server_info["capabilities"]
     channels = {ch["topic"]: ch for ch in client.channels.values()}
-    for topic in ("rig/1/state", "rig/1/setpoint", "/rig/1/fix", "/rig/1/pose", "/tf", "/rig/1/track",
+    for topic in ("rig/1/state", "rig/1/setpoint", "/rig/1/fix", "/rig/1/pose", "/rig/1/tf", "/rig/1/tf_static",
+                  "/rig/1/track",
                   "/rig/1/reference", "/rig/1/force"):
         assert topic in channels, sorted(channels)
     for topic, t, payload, _ in client.messages:
@@ -176,10 +170,12 @@ def test_mcap_is_on_simulated_time_and_every_message_fits_its_schema(lockstep_ru
             assert channel.message_encoding == "protobuf"
             cls = decoders.setdefault(schema.name, decoder(schema.name, schema.data))
             decoded = cls.FromString(m.data)
+            validate_foxglove(schema.name, schema.data, m.data)  # what Foxglove's JSON schemas require
             stamp = decoded.entities[0].timestamp if schema.name == "foxglove.SceneUpdate" else decoded.timestamp
             assert stamp.seconds * 10**9 + stamp.nanos == m.log_time, channel.topic
     assert {f"msv/1/{k}" for k in TIMED} <= seen
-    assert {"/msv/1/fix", "/msv/1/pose", "/tf", "/msv/1/track", "/msv/1/reference", "/msv/1/force"} <= seen
+    assert {"/msv/1/fix", "/msv/1/pose", "/msv/1/tf", "/msv/1/tf_static", "/msv/1/track", "/msv/1/reference",
+            "/msv/1/force"} <= seen
     assert {"foxglove.LocationFix", "foxglove.PoseInFrame", "foxglove.FrameTransform", "foxglove.SceneUpdate"} \
         <= set(decoders)
     states = [m for _, c, m in messages if c.topic == "msv/1/state"]
@@ -335,3 +331,69 @@ def test_replay_of_the_json_lines_log_is_on_simulated_time(lockstep_run):
         finally:
             client.close()
     assert [t for t, _ in client.of("msv/1/state")] == [10_000_000 * k for k in range(500)]
+
+
+# -- the live view from a client's first moment; latched one-shot channels; slow replay clients ----
+def vessel_frames(port: int, n: int) -> None:
+    """n states and set-points, one event, heartbeat and tracking error of vessel 1, over UDP."""
+    plant, gcs, tap = Codec(1, PLANT_COMPONENT), Codec(1, AUTOPILOT_COMPONENT), Tap(port, 1)
+    tap.send(gcs.statustext("WATCHDOG tripped", mavlink.MAV_SEVERITY_CRITICAL))
+    tap.send(gcs.heartbeat(mavlink.MAV_TYPE_SURFACE_BOAT, mavlink.MAV_AUTOPILOT_GENERIC))
+    tap.send(gcs.mav.named_value_float_encode(0, b"TRK_ERR", 0.5).pack(gcs.mav))
+    for k in range(n):
+        tap.send(plant.odometry(k * 10_000, (0.01 * k, 0.0, 0.0, 0.0, 0.0, 0.0)))
+        tap.send(plant.setpoint(k * 10_000, 0.1, -0.1, 1.0, 1.0, False))
+    tap.close()
+
+
+FIRST_OF = ("msv/1/state", "msv/1/setpoint", "msv/1/event", "msv/1/heartbeat", "msv/1/tracking/TRK_ERR",
+            "/msv/1/fix", "/msv/1/pose", "/msv/1/tf", "/msv/1/tf_static", "/msv/1/track", "/msv/1/log")
+LATE_GETS = ("msv/1/event", "msv/1/manifest", "/msv/1/log", "/msv/1/tf_static")
+
+
+def live_session(n: int = 50) -> tuple[FoxgloveClient, FoxgloveClient, list[str]]:
+    """A bridge fed over UDP and `msv-hil view` on it (--system-ids 1, as msv-hil run starts it): a
+    client connected before the first sample, and one connected after the bridge has exited."""
+    (port,) = free_tcp_ports(1)
+    with Procs() as procs:
+        bridge, udp = start_bridge(procs, loopback(port), 1)  # the view's subscriber token, as msv-hil run waits
+        view = procs.start("bridge.telemetry.view", "--connect", loopback(port), "--port", "0", "--system-ids", "1")
+        url = view.wait_for("VIEW", 60).split()[1]
+        early = FoxgloveClient(url)
+        try:
+            bridge.wait_for("LOGGERS 1")
+            assert early.wait(lambda c: len(c.channels) >= 16 and len(c.subscribed) == len(c.channels), 30)
+            vessel_frames(udp, n)
+            bridge.stop()  # its final manifest, then its final stats
+            assert early.wait(lambda c: c.of("msv/1/manifest") and c.of("msv-bridge/main/stats")
+                              and json.loads(c.of("msv-bridge/main/stats")[-1][1])["final"], 30), \
+                sorted({m[0] for m in early.messages})
+        finally:
+            early.close()
+        late = FoxgloveClient(url)
+        try:
+            assert late.wait(lambda c: all(c.of(t) for t in LATE_GETS), 30), sorted({m[0] for m in late.messages})
+        finally:
+            late.close()
+        view.stop()
+        return early, late, view.output("err")
+
+
+SESSIONS = [1, pytest.param(20, marks=pytest.mark.soak)]
+
+
+@pytest.mark.parametrize("sessions", SESSIONS, ids=lambda n: f"{n} sessions")
+def test_live_client_gets_seq_0_of_every_channel_the_manifest_and_late_the_latched(sessions):
+    for _ in range(sessions):
+        early, late, err = live_session()
+        for topic in FIRST_OF:
+            got = early.of(topic)
+            assert got, topic
+            if not topic.startswith("/"):
+                assert json.loads(got[0][1])["seq"] == 0, topic
+        assert [json.loads(p)["seq"] for _, p in early.of("msv/1/state")] == list(range(50))
+        assert json.loads(early.of("msv/1/manifest")[-1][1])["final"] is True
+        assert len(early.of("msv/1/event")) == 1  # latched, not repeated
+        assert json.loads(late.of("msv/1/manifest")[0][1])["keys"]["msv/1/state"]["published"] == 50
+        assert json.loads(late.of("msv/1/event")[0][1])["text"] == "WATCHDOG tripped"
+        assert not [line for line in err if "Callback failed" in line or "Unknown channel" in line], err[-5:]

@@ -21,8 +21,9 @@ SUBPROTOCOLS = ["foxglove.sdk.v1", "foxglove.websocket.v1"]
 
 
 class FoxgloveClient:
-    def __init__(self, url: str, topics: set[str] | None = None):
+    def __init__(self, url: str, topics: set[str] | None = None, delay_s: float = 0.0):
         self.url = url
+        self.delay_s = delay_s  # > 0: a slow client, that long on each message (its reading stalls meanwhile)
         self.topics = topics  # None: subscribe to every channel advertised
         self.server_info: dict | None = None
         self.channels: dict[int, dict] = {}  # channel id -> its advertisement
@@ -85,6 +86,8 @@ class FoxgloveClient:
             self.changed.notify_all()
 
     def _binary(self, frame: bytes) -> None:
+        if self.delay_s and frame[0] == 1:
+            time.sleep(self.delay_s)
         now = time.perf_counter_ns()
         with self.changed:
             if frame[0] == 1:

@@ -49,31 +49,31 @@ LIVE_BACKLOG = 8192  # messages queued per client before the server drops its ol
 
 
 LATCHED = ("/event", "/manifest", "/log", "/tf_static", "/stats")  # one-shot channels: a late client gets the last
-HOLD_S = 2.0  # a channel's first seconds: what it logs while nobody subscribes is kept for its first subscribers
+HOLD_S = 2.0  # a channel's first seconds of messages: what it logs while nobody subscribes is kept for its first
+# subscribers
 HOLD_MAX = 1000
 
 
 class Channels:
     """The server's channels: made up front for the keys a run will have (`prepare`) or on first
     use; JSON ones with a schema, Foxglove ones by type. The last message of a one-shot channel
-    (LATCHED) goes to each client that subscribes to it later; what a new channel logs in its
-    first HOLD_S while it has no subscriber is sent to its first subscribers (a client connected
+    (LATCHED) goes to each client that subscribes to it later; what a channel logs in the first
+    HOLD_S after its first message while it has no subscriber is sent to its first subscribers (a client connected
     before a channel existed still gets its seq 0)."""
 
     def __init__(self, context: foxglove.Context):
         self.context = context
         self.by_topic: dict[str, object] = {}
         self.lock = threading.Lock()  # the logging thread against the server's on_subscribe
-        self.latched: dict[str, tuple[bytes, int]] = {}
-        self.held: dict[str, list[tuple[bytes, int]]] = {}
-        self.born: dict[str, float] = {}
+        self.latched: dict[str, tuple[object, int]] = {}  # topic -> (last message, its log time)
+        self.held: dict[str, list[tuple[object, int]]] = {}
+        self.first: dict[str, float] = {}  # when each channel logged its first message (monotonic s)
 
     def channel(self, topic: str, message):
         channel = self.by_topic.get(topic)
         if channel is None:
             with self.lock:
                 channel = self.by_topic[topic] = self._make(topic, message)
-                self.born[topic] = time.monotonic()
                 self.held[topic] = []
         return channel
 
@@ -85,15 +85,15 @@ class Channels:
 
     def log(self, topic: str, message, t_ns: int) -> None:
         channel = self.channel(topic, message)
-        data = json.dumps(message).encode() if isinstance(message, dict) else \
-            message if isinstance(message, bytes) else message.encode()
+        data = json.dumps(message).encode() if isinstance(message, dict) else message  # bytes or an SDK message
         with self.lock:
             channel.log(data, log_time=t_ns)
             if topic.endswith(LATCHED):
                 self.latched[topic] = (data, t_ns)
             held = self.held.get(topic)
             if held is not None:
-                if time.monotonic() - self.born[topic] > HOLD_S or len(held) >= HOLD_MAX:
+                first = self.first.setdefault(topic, time.monotonic())
+                if time.monotonic() - first > HOLD_S or len(held) >= HOLD_MAX:
                     del self.held[topic]
                 elif not channel.has_sinks():
                     held.append((data, t_ns))
@@ -108,7 +108,7 @@ class Channels:
             for data, t in sent:
                 channel.log(data, log_time=t, sink_id=client.id)
             latched = self.latched.get(view.topic)
-            if latched is not None and (not sent or sent[-1] != latched):
+            if latched is not None and not (sent and sent[-1][0] is latched[0]):
                 channel.log(latched[0], log_time=latched[1], sink_id=client.id)
 
     def _make(self, topic: str, message):
@@ -176,6 +176,8 @@ def live(args, server, view: View, stopping: threading.Event) -> int:
     try:
         subs = [session.declare_subscriber(f"{k}/**", arrived) for k in (keys.samples, keys.bridge)]
         token = session.liveliness().declare_token(f"{keys.samples}-view/{server.port}")
+        # and as a subscriber that must see seq 0: msv-bridge --await-loggers counts it (after its subscribers)
+        subscriber = session.liveliness().declare_token(f"{keys.log}/view-{server.port}")
         announce(server, args.host)
         next_time = time.monotonic()
         while not stopping.is_set():
@@ -186,6 +188,7 @@ def live(args, server, view: View, stopping: threading.Event) -> int:
             if time.monotonic() >= next_time:
                 server.broadcast_time(view.now_ns)
                 next_time = time.monotonic() + TIME_PERIOD_S
+        subscriber.undeclare()
         token.undeclare()
         for s in subs:
             s.undeclare()
