@@ -105,8 +105,7 @@ def test_live_view_serves_every_channel_with_its_schema(watched_run):
     assert client.subprotocol == "foxglove.sdk.v1" and "time" in client.server_info["capabilities"]
     channels = {ch["topic"]: ch for ch in client.channels.values()}
     for topic in ("rig/1/state", "rig/1/setpoint", "/rig/1/fix", "/rig/1/pose", "/rig/1/tf", "/rig/1/tf_static",
-                  "/rig/1/track",
-                  "/rig/1/reference", "/rig/1/force"):
+                  "/rig/1/track", "/rig/1/reference", "/rig/1/force"):
         assert topic in channels, sorted(channels)
     for topic, t, payload, _ in client.messages:
         ch = channels[topic]
@@ -120,8 +119,11 @@ def test_live_view_serves_every_channel_with_its_schema(watched_run):
         if t in state:
             assert (m.latitude, m.longitude) == pytest.approx(to_global(state[t]["x"], state[t]["y"], DEFAULT_ORIGIN))
         again = LocationFix(timestamp=Timestamp(sec=m.timestamp.seconds, nsec=m.timestamp.nanos), frame_id=m.frame_id,
-                            latitude=m.latitude, longitude=m.longitude, heading=m.heading)
+                            latitude=m.latitude, longitude=m.longitude, heading=m.heading,
+                            position_covariance=list(m.position_covariance))
         assert again.encode() == payload  # the SDK's own type, built from what was decoded, is the same bytes
+    # connected once msv-hil run said where (its channels advertised up front): from seq 0 on, none missing
+    assert [json.loads(p)["seq"] for _, p in client.of("rig/1/state")] == list(range(len(client.of("rig/1/state"))))
     force = [json.loads(p) for _, p in client.of("/rig/1/force")]
     assert force and all(f["tau_u_min"] < f["tau_u"] < f["tau_u_max"] for f in force)
 
@@ -397,3 +399,43 @@ def test_live_client_gets_seq_0_of_every_channel_the_manifest_and_late_the_latch
         assert json.loads(late.of("msv/1/manifest")[0][1])["keys"]["msv/1/state"]["published"] == 50
         assert json.loads(late.of("msv/1/event")[0][1])["text"] == "WATCHDOG tripped"
         assert not [line for line in err if "Callback failed" in line or "Unknown channel" in line], err[-5:]
+
+
+def rate_hz(times: list[int]) -> float:
+    return (len(times) - 1) / ((times[-1] - times[0]) * 1e-9)
+
+
+def test_realtime_recording_and_its_replay_keep_foxglove_channels_at_20_hz(watched_run):
+    """The 10 s real-time run's MCAP (log_time: receipt time): fix, pose and tf every fifth state,
+    20 Hz within 5 %; replayed at --speed 0 to a slow client (2 ms a message, every channel), every
+    recorded message arrives, the Foxglove ones made afresh at the same rates, no callback error."""
+    path = watched_run["out"] / "telemetry" / "telemetry.mcap"
+    messages = mcap_messages(path)
+    count: dict[str, int] = {}
+    for _, c, _ in messages:
+        count[c.topic] = count.get(c.topic, 0) + 1
+    states = count["rig/1/state"]
+    for topic in ("/rig/1/fix", "/rig/1/pose", "/rig/1/tf"):
+        times = [m.log_time for _, c, m in messages if c.topic == topic]
+        assert len(times) == (states + 4) // 5, topic
+        assert rate_hz(times) == pytest.approx(20.0, rel=0.05), topic
+    with Procs() as procs:
+        view = procs.start("bridge.telemetry.view", "--replay", str(path), "--port", "0", "--paused", "--speed", "0",
+                           "--scenario", "paper")
+        client = FoxgloveClient(view.wait_for("VIEW", 60).split()[1], delay_s=0.002)
+        try:
+            assert client.wait(lambda c: len(c.channels) == len(count) and len(c.subscribed) == len(c.channels), 30)
+            client.playback(True, speed=0.0)
+            view.wait_for("ENDED", 60)
+            total = sum(count.values())
+            assert client.wait(lambda c: len(c.messages) >= total, 60), (len(client.messages), total)
+        finally:
+            client.close()
+        view.stop()
+        err = view.output("err")
+    replayed: dict[str, int] = {}
+    for topic, _, _, _ in client.messages:
+        replayed[topic] = replayed.get(topic, 0) + 1
+    assert replayed == count
+    assert rate_hz([t for t, _ in client.of("/rig/1/fix")]) == pytest.approx(20.0, rel=0.05)
+    assert not [line for line in err if "Callback failed" in line], err[-5:]
