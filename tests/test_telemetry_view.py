@@ -26,8 +26,10 @@ from mcap.reader import make_reader
 
 from autopilot.geodesy import DEFAULT_ORIGIN, to_global
 from bridge.benchmarks.ws_client import FoxgloveClient
+from bridge.benchmarks.zenoh import send_paced
 from bridge.link.transport import Tap, free_tcp_ports
 from bridge.link.wire import AUTOPILOT_COMPONENT, PLANT_COMPONENT, Codec, mavlink
+from bridge.telemetry.follow import Follower
 from bridge.telemetry.session import config, loopback
 from tests.foxglove_json import decoder
 from tests.foxglove_json import validate as validate_foxglove
@@ -305,6 +307,40 @@ def test_slow_subscriber_finds_what_it_missed_in_the_final_manifest(tmp_path):
     assert manifest["final"] and (k["published"], k["last_seq"]) == (published, published - 1)
     missed = sorted(set(range(k["published"])) - set(got))
     assert missed and len(got) + len(missed) == published  # it knows what it missed, exactly
+
+
+def test_slow_follower_takes_what_it_can_and_is_told_exactly_the_rest():
+    """The issue's subscriber, 50 ms of work a sample at 200 Hz, through `Follower`: zenoh's thread
+    never waits, so a get of the manifest answers in the middle of the run, and at the end what it
+    took plus what it was told it missed (head, gaps, tail, from the final manifest it received
+    itself) is what the bridge published."""
+    (port,) = free_tcp_ports(1)
+    endpoint = loopback(port)
+    with Procs() as procs:
+        bridge, udp = start_bridge(procs, endpoint, 1)
+        with zenoh.open(config(connect=[endpoint])) as s:
+            follower = Follower(s, "msv/1/**", capacity=64)
+            token = s.liveliness().declare_token("msv-log/slow")
+            bridge.wait_for("LOGGERS 1")
+            sender = threading.Thread(target=send_paced, args=(Tap(udp, 1), Codec(1, PLANT_COMPONENT), 400, 200.0))
+            sender.start()
+            mid_run = None
+            while not follower.missed():
+                for key, sample in follower.take(0.1):
+                    time.sleep(0.05)  # the slow work
+                    if mid_run is None:
+                        mid_run = [r.ok for r in s.get("msv/1/manifest", timeout=5.0) if r.ok is not None]
+                if not sender.is_alive() and bridge.p.poll() is None:
+                    bridge.stop()  # its final manifest
+            sender.join()
+            m = follower.missed()["msv/1/state"]
+            token.undeclare()
+            follower.close()
+    published = summary_of(bridge)["published"]["msv/1/state"]
+    assert mid_run and json.loads(mid_run[0].payload.to_bytes())["final"] is False
+    assert m["complete"] and m["published"] == published
+    assert m["taken"] + m["head"] + m["gaps"] + m["tail"] == published, m
+    assert 0 < m["taken"] < published // 2 and m["gaps"] > 0, m  # it was slow, and the gaps show it
 
 
 def test_layout_file_names_only_channels_a_run_has(lockstep_run):
