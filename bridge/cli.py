@@ -218,11 +218,11 @@ def _run(args, sc, gcs, faults, telemetry, out: Path) -> int:
 def telemetry_options(args):
     """The launcher's telemetry settings from `msv-hil run`'s options; None with --no-telemetry."""
     from bridge.launch import Telemetry
-    asked = args.zenoh_listen or args.zenoh_connect or args.view or args.key_prefix != DEFAULT_PREFIX
+    asked = args.zenoh_listen or args.zenoh_connect or args.view or args.ros2 or args.key_prefix != DEFAULT_PREFIX
     if args.no_telemetry:
         if asked:
             raise ConfigError("command line", "--no-telemetry",
-                              "not together with --zenoh-listen, --zenoh-connect, --key-prefix or --view")
+                              "not together with --zenoh-listen, --zenoh-connect, --key-prefix, --view or --ros2")
         return None
     if "/" in args.key_prefix or not concrete_key(args.key_prefix):
         raise ConfigError("command line", "--key-prefix", f"{args.key_prefix!r} cannot be part of a zenoh key")
@@ -230,7 +230,8 @@ def telemetry_options(args):
         raise ConfigError("command line", "--transport inprocess", "has no telemetry: use --transport mavlink")
     if not 0 <= args.view_port <= 65535:
         raise ConfigError("command line", "--view-port", f"{args.view_port}: must be 0..65535")
-    return Telemetry(tuple(args.zenoh_listen), tuple(args.zenoh_connect), args.key_prefix, args.view, args.view_port)
+    return Telemetry(tuple(args.zenoh_listen), tuple(args.zenoh_connect), args.key_prefix, args.view, args.view_port,
+                     args.ros2)
 
 
 def _mode_summary(mode: str, v: dict) -> str:
@@ -383,6 +384,8 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--view", action="store_true", help="serve a live Foxglove view of the run (port printed)")
     r.add_argument("--view-port", type=int, default=0, metavar="PORT",
                    help="the live view's WebSocket port on 127.0.0.1 (default: a free one)")
+    r.add_argument("--ros2", action="store_true",
+                   help="also record a ROS 2 bag (rosbag2 in MCAP, CDR, standard messages) to DIR/telemetry/rosbag2")
     r.add_argument("--compare", choices=VARIANTS + ("none",),
                    help=f"second controller overlaid in the figures (default {COMPARISON} in lockstep, none with "
                         "--clock realtime: a real-time run is watched, and runs once; 'none' to skip)")

@@ -187,6 +187,7 @@ class Telemetry:
     key_prefix: str = DEFAULT_PREFIX
     view: bool = False
     view_port: int = 0
+    ros2: bool = False  # msv-log --ros2: a ROS 2 bag beside the MCAP
 
 
 def run_meta(sc: Scenario, controller: str, clock: str, vessels: int) -> list[str]:
@@ -214,7 +215,7 @@ def start_telemetry(kids: Children, out: Path, sc: Scenario, clock: str, tel: Te
     tap_port = wait_ready(bridge, "msv-bridge")
     logger = kids.start(["bridge.telemetry.logger", "--connect", endpoint, *prefix, "--out", str(out / "telemetry"),
                          "--scenario", sc.file, "--log-time", "sim" if clock == "lockstep" else "wall",
-                         *run_meta(sc, controller, clock, vessels)],
+                         *run_meta(sc, controller, clock, vessels), *(("--ros2",) if tel.ros2 else ())],
                         drop_env=(CONFIG_ENV,))
     join = {"endpoints": json.loads(zenoh_line.split(" ", 1)[1]) if zenoh_line else [endpoint],
             "loopback_endpoint": endpoint, "key_prefix": tel.key_prefix, "keys": f"{tel.key_prefix}/**",

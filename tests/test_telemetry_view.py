@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import base64
 import json
+import math
 import os
 import socket
 import subprocess
@@ -30,6 +31,7 @@ from bridge.benchmarks.zenoh import send_paced
 from bridge.link.transport import Tap, free_tcp_ports
 from bridge.link.wire import AUTOPILOT_COMPONENT, PLANT_COMPONENT, Codec, mavlink
 from bridge.telemetry.follow import Follower
+from bridge.telemetry.logger import read_jsonl
 from bridge.telemetry.session import config, loopback
 from tests.foxglove_json import decoder
 from tests.foxglove_json import validate as validate_foxglove
@@ -138,7 +140,7 @@ def lockstep_run(tmp_path_factory):
     cfg = out / "zenoh.json5"
     cfg.write_text('{ mode: "peer", listen: { endpoints: ["%s"] }, scouting: { multicast: { enabled: false } } }'
                    % loopback(port))
-    r = run_cli("run", "paper", "--duration", "5", "--settle-time", "1", "--compare", "none", "--out", str(out),
+    r = run_cli("run", "paper", "--duration", "5", "--settle-time", "1", "--compare", "none", "--ros2", "--out", str(out),
                 env=dict(os.environ, ZENOH_CONFIG=str(cfg)))
     assert r.returncode == 0, r.stderr[-3000:]
     return {"out": out, "endpoint": loopback(port), "stderr": r.stderr}
@@ -212,6 +214,55 @@ def test_replay_serves_the_recorded_run_and_seeks(lockstep_run):
     states = client.of("msv/1/state")
     assert [t for t, _ in states] == [3_000_000_000 + 10_000_000 * k for k in range(200)]
     assert [json.loads(p)["seq"] for _, p in states] == list(range(300, 500))
+
+
+def test_ros2_bag_reads_back_with_rosbags_as_the_manifest_and_the_json_log_say(lockstep_run):
+    """msv-hil run --ros2: a rosbag2 folder (metadata.yaml, MCAP of profile ros2, ros2msg schemas,
+    CDR) that `rosbags` reads: every topic with its standard type and the count the manifest
+    gives, the values those of the JSON samples, stamped on simulated time."""
+    from rosbags.highlevel import AnyReader
+    tel = lockstep_run["out"] / "telemetry"
+    bag = tel / "rosbag2"
+    published = {k: v["published"] for k, v in
+                 json.loads((tel / "manifest.json").read_text())["msv/1/manifest"]["keys"].items()}
+    records = [r for r in read_jsonl(tel / "telemetry.jsonl") if r["key"].startswith("msv/1/")]
+    after_attitude = [r["key"] for r in records][[r["key"] for r in records].index("msv/1/attitude"):]
+    states = [r["sample"] for r in records if r["key"] == "msv/1/state"]
+    forces = [json.loads(m.data) for _, c, m in mcap_messages(tel / "telemetry.mcap") if c.topic == "/msv/1/force"]
+    with AnyReader([bag]) as reader:
+        found = {c.topic: (c.msgtype, c.msgcount) for c in reader.connections}
+        truth = [reader.deserialize(raw, c.msgtype) for c, _, raw in
+                 reader.messages(connections=[c for c in reader.connections if c.topic == "/msv/1/odom/truth"])]
+        applied = [reader.deserialize(raw, c.msgtype) for c, _, raw in
+                   reader.messages(connections=[c for c in reader.connections if c.topic == "/msv/1/applied"])]
+    n = published["msv/1/state"]
+    assert found == {
+        "/msv/1/odom/truth": ("nav_msgs/msg/Odometry", n), "/msv/1/pose": ("geometry_msgs/msg/PoseStamped", n),
+        "/msv/1/fix": ("sensor_msgs/msg/NavSatFix", n), "/tf": ("tf2_msgs/msg/TFMessage", n),
+        "/tf_static": ("tf2_msgs/msg/TFMessage", 1),
+        "/msv/1/imu": ("sensor_msgs/msg/Imu", published["msv/1/attitude"]),
+        "/msv/1/odom/estimate": ("nav_msgs/msg/Odometry", after_attitude.count("msv/1/local_position_ned")),
+        "/msv/1/command": ("geometry_msgs/msg/WrenchStamped", published["msv/1/setpoint"]),
+        "/msv/1/applied": ("geometry_msgs/msg/WrenchStamped", published["msv/1/setpoint"]),
+        "/msv/1/setpoint_event": ("diagnostic_msgs/msg/DiagnosticStatus", published["msv/1/setpoint"]),
+        "/diagnostics": ("diagnostic_msgs/msg/DiagnosticArray",
+                         published["msv/1/heartbeat"] + published.get("msv/1/event", 0)),
+    }
+    for s, m in zip(states, truth, strict=True):
+        assert m.header.stamp.sec * 10**9 + m.header.stamp.nanosec == round(s["t_sim"] * 1e9)
+        p, q, tw = m.pose.pose.position, m.pose.pose.orientation, m.twist.twist
+        assert (p.x, p.y, math.remainder(2 * math.atan2(q.z, q.w) - s["psi"], math.tau)) \
+            == pytest.approx((s["x"], s["y"], 0.0), abs=1e-12)
+        assert (tw.linear.x, tw.linear.y, tw.angular.z) == (s["u"], s["v"], s["r"])
+    assert [(m.wrench.force.x, m.wrench.torque.z) for m in applied] == [(f["tau_u"], f["tau_r"]) for f in forces]
+    with open(bag / "rosbag2.mcap", "rb") as f:
+        r = make_reader(f)
+        summary = r.get_summary()
+        assert r.get_header().profile == "ros2"
+    assert {s.encoding for s in summary.schemas.values()} == {"ros2msg"}
+    assert {c.message_encoding for c in summary.channels.values()} == {"cdr"}
+    info = (bag / "metadata.yaml").read_text()
+    assert "rosbag2_bagfile_information" in info and "durability: transient_local" in info  # /tf_static
 
 
 def test_bad_zenoh_configuration_exits_2(tmp_path):

@@ -46,6 +46,7 @@ from bridge.telemetry.session import add_options, open_session, prefix_keys
 FLUSH_S = 0.5
 CHUNK_BYTES = 1 << 20  # a chunk is closed at this size or at a flush, whichever comes first
 RUN_METADATA = "msv-hil run"  # the MCAP metadata record's name
+ROSBAG_DIR = "rosbag2"  # --ros2: the ROS 2 bag's folder in DIR (bridge.telemetry.rosbag)
 FOXGLOVE_EVERY_S = 0.05  # pose, fix and tf in the MCAP: one per this many simulated seconds
 _ANY_JSON = json.dumps({"type": "object", "description": "JSON without a schema of ours"}).encode()
 
@@ -99,7 +100,7 @@ class TelemetryLog:
     """The two files and the tallies; `write` one sample, `flush`, `close`."""
 
     def __init__(self, out: Path, sim_time: bool = False, scene: Scene | None = None,
-                 run: dict[str, str] | None = None, scenario_file: str | None = None):
+                 run: dict[str, str] | None = None, scenario_file: str | None = None, ros2: bool = False):
         out.mkdir(parents=True, exist_ok=True)
         self.out = out
         self.log_time = SampleClock(sim_time)
@@ -113,6 +114,10 @@ class TelemetryLog:
             data = Path(scenario_file).read_bytes()
             now = time.time_ns()
             self.mcap.add_attachment(now, now, Path(scenario_file).name, "application/toml", data)
+        self.rosbag = None
+        if ros2:  # imported only when asked: rosbags and its ROS 2 type store cost msv-log's start-up
+            from bridge.telemetry.rosbag import Ros2Bag
+            self.rosbag = Ros2Bag(out / ROSBAG_DIR, self.scene.origin)
         self.schemas: dict[str, int] = {}  # schema name -> id
         self.channels: dict[str, int] = {}
         self.keys: dict[str, KeyTally] = {}
@@ -187,6 +192,11 @@ class TelemetryLog:
         if isinstance(sample, dict):
             try:
                 scene = self.scene.messages(key, sample, t_log)
+                if self.rosbag is not None:
+                    self.rosbag.sample(key, sample, t_log)
+                    for topic, message in scene:
+                        if isinstance(message, dict):  # the force record of a set-point
+                            self.rosbag.force(topic[1:].removesuffix("/force"), message, t_log)
             except (KeyError, TypeError, ValueError):  # not the fields of its kind: kept as JSON, not drawn
                 self.undrawn[key] += 1
                 return
@@ -235,6 +245,8 @@ class TelemetryLog:
         try:
             if self.error is None:
                 self.mcap.finish()
+                if self.rosbag is not None:
+                    self.rosbag.close()
         except OSError as exc:
             self._fail(exc)
         for fh in (self.mcap_file, self.jsonl):
@@ -313,6 +325,8 @@ def parser() -> argparse.ArgumentParser:
                    help="MCAP log_time: receive time (wall) or the samples' simulated time (sim, for lockstep runs)")
     p.add_argument("--scenario", help="the run's scenario: adds the reference path and the force channels")
     p.add_argument("--out", required=True, help="directory for telemetry.jsonl, telemetry.mcap, telemetry-summary.json")
+    p.add_argument("--ros2", action="store_true",
+                   help=f"also write a ROS 2 bag (rosbag2, MCAP, CDR, standard messages) to DIR/{ROSBAG_DIR}")
     p.add_argument("--meta", action="append", type=meta_item, default=[], metavar="KEY=VALUE",
                    help="a field of the MCAP's 'msv-hil run' metadata record (repeatable; msv-hil run gives "
                         "scenario, controller, seeds, clock, vessels and its command line)")
@@ -339,7 +353,7 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         log = TelemetryLog(Path(args.out), args.log_time == "sim", scene, dict(args.meta),
-                           scene.scenario.file if scene.scenario else None)
+                           scene.scenario.file if scene.scenario else None, args.ros2)
         subs = [session.declare_subscriber(k, arrived) for k in keys]
         manifests = session.declare_queryable(f"{args.key_prefix}/*/manifest", log.answer)
         token = session.liveliness().declare_token(f"{prefix_keys(args.key_prefix).log}/{args.name}")
