@@ -217,11 +217,22 @@ def test_replay_serves_the_recorded_run_and_seeks(lockstep_run):
 
 
 def test_ros2_bag_reads_back_with_rosbags_as_the_manifest_and_the_json_log_say(lockstep_run):
+    check_ros2_bag(lockstep_run["out"] / "telemetry")
+
+
+@pytest.mark.soak
+def test_ros2_bag_of_a_200_s_lockstep_run_reads_back_with_rosbags(tmp_path):
+    r = run_cli("run", "paper", "--duration", "200", "--compare", "none", "--ros2", "--out", str(tmp_path),
+                timeout=900)
+    assert r.returncode == 0, r.stderr[-3000:]
+    check_ros2_bag(tmp_path / "telemetry")
+
+
+def check_ros2_bag(tel: Path) -> None:
     """msv-hil run --ros2: a rosbag2 folder (metadata.yaml, MCAP of profile ros2, ros2msg schemas,
     CDR) that `rosbags` reads: every topic with its standard type and the count the manifest
     gives, the values those of the JSON samples, stamped on simulated time."""
     from rosbags.highlevel import AnyReader
-    tel = lockstep_run["out"] / "telemetry"
     bag = tel / "rosbag2"
     published = {k: v["published"] for k, v in
                  json.loads((tel / "manifest.json").read_text())["msv/1/manifest"]["keys"].items()}
