@@ -19,7 +19,7 @@ PURE = {  # layer 1
 }
 FOUNDATION = {"bridge.link.wire", "bridge.link.transport", "bridge.link.endpoints", "bridge.link.budget",
               "bridge.scenario", "bridge.process_common", "bridge.telemetry.session",
-              "bridge.telemetry.schemas", "bridge.telemetry.scene"}
+              "bridge.telemetry.schemas", "bridge.telemetry.scene", "bridge.telemetry.rosbag"}
 ON_THE_WIRE = {"plant_sim.node", "autopilot.node", "autopilot.telemetry", "autopilot.commands",
                "autopilot.mission_protocol", "autopilot.ground_station", "autopilot.gcs_link", "autopilot.gcs_service"}
 PROCESSES = {"plant_sim.process", "autopilot.process", "bridge.telemetry.publisher", "bridge.telemetry.logger",
