@@ -188,6 +188,19 @@ def test_mcap_is_on_simulated_time_and_every_message_fits_its_schema(lockstep_ru
     assert (states[0].log_time, states[-1].log_time) == (0, 4_990_000_000)  # 5 s of simulated time
 
 
+def test_mcap_of_a_run_is_indexed_and_holds_its_run_record_and_scenario(lockstep_run):
+    with open(lockstep_run["out"] / "telemetry" / "telemetry.mcap", "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        records = {m.name: m.metadata for m in reader.iter_metadata()}
+        (attachment,) = list(reader.iter_attachments())
+    assert summary.chunk_indexes and summary.statistics.message_count > 500
+    run = records["msv-hil run"]
+    assert (run["scenario"], run["controller"], run["clock"], run["vessels"]) == ("paper", "paper", "lockstep", "1")
+    assert "run paper --duration 5" in run["command"] and run["version"] and "--meta" in run["logger_command"]
+    assert attachment.name == "paper.toml" and b"[scenario]" in attachment.data
+
+
 def test_manifest_outlives_the_bridge_in_the_logger_store(lockstep_run):
     manifest = json.loads((lockstep_run["out"] / "telemetry" / "manifest.json").read_text())["msv/1/manifest"]
     summary = json.loads((lockstep_run["out"] / "telemetry" / "telemetry-summary.json").read_text())
