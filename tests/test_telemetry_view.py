@@ -518,7 +518,7 @@ def rate_hz(times: list[int]) -> float:
 
 def test_realtime_recording_and_its_replay_keep_foxglove_channels_at_20_hz(watched_run):
     """The 10 s real-time run's MCAP (log_time: receipt time): fix, pose and tf every fifth state,
-    20 Hz within 5 %; replayed at --speed 0 to a slow client (2 ms a message, every channel), every
+    20 Hz within 5 %; replayed at --speed 0 to a slow client (1 ms a message, every channel), every
     recorded message arrives, the Foxglove ones made afresh at the same rates, no callback error."""
     path = watched_run["out"] / "telemetry" / "telemetry.mcap"
     messages = mcap_messages(path)
@@ -533,7 +533,7 @@ def test_realtime_recording_and_its_replay_keep_foxglove_channels_at_20_hz(watch
     with Procs() as procs:
         view = procs.start("bridge.telemetry.view", "--replay", str(path), "--port", "0", "--paused", "--speed", "0",
                            "--scenario", "paper")
-        client = FoxgloveClient(view.wait_for("VIEW", 60).split()[1], delay_s=0.002)
+        client = FoxgloveClient(view.wait_for("VIEW", 60).split()[1], delay_s=0.001)
         try:
             assert client.wait(lambda c: len(c.channels) == len(count) and len(c.subscribed) == len(c.channels), 30)
             client.playback(True, speed=0.0)

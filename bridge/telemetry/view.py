@@ -5,6 +5,10 @@ to `<prefix>/**` and `<prefix>-bridge/**`; each sample goes out on the channel o
 (JSON, the payload as published, with its kind's JSON Schema) and through
 `bridge.telemetry.scene` on the Foxglove channels (LocationFix, PoseInFrame, FrameTransform,
 SceneUpdate, Log, force). The zenoh callback only queues; one thread logs to the server.
+`--system-ids` advertises the run's channels before its first sample; what a channel logs
+before anyone subscribes is held for its first subscribers, and one-shot channels (events,
+logs, manifests, `map` -> `ned`, stats) are latched for clients that subscribe later
+(`Channels`).
 
 Replay (`--replay FILE`, a telemetry.mcap or telemetry.jsonl): the recorded samples on the
 same channels, paced at `--speed` (1: as recorded, 4: four times faster, 0: as fast as it
@@ -49,17 +53,16 @@ LIVE_BACKLOG = 8192  # messages queued per client before the server drops its ol
 
 
 LATCHED = ("/event", "/manifest", "/log", "/tf_static", "/stats")  # one-shot channels: a late client gets the last
-HOLD_S = 2.0  # a channel's first seconds of messages: what it logs while nobody subscribes is kept for its first
-# subscribers
-HOLD_MAX = 1000
+HOLD_S = 2.0  # a channel's first seconds of messages: those logged while nobody subscribes are held ...
+HOLD_MAX = 1000  # ... (at most this many) for its first subscribers
 
 
 class Channels:
     """The server's channels: made up front for the keys a run will have (`prepare`) or on first
     use; JSON ones with a schema, Foxglove ones by type. The last message of a one-shot channel
     (LATCHED) goes to each client that subscribes to it later; what a channel logs in the first
-    HOLD_S after its first message while it has no subscriber is sent to its first subscribers (a client connected
-    before a channel existed still gets its seq 0)."""
+    HOLD_S after its first message while it has no subscriber is sent to its first subscribers
+    (a client connected before a channel existed still gets its seq 0)."""
 
     def __init__(self, context: foxglove.Context):
         self.context = context
