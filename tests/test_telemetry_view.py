@@ -140,8 +140,8 @@ def lockstep_run(tmp_path_factory):
     cfg = out / "zenoh.json5"
     cfg.write_text('{ mode: "peer", listen: { endpoints: ["%s"] }, scouting: { multicast: { enabled: false } } }'
                    % loopback(port))
-    r = run_cli("run", "paper", "--duration", "5", "--settle-time", "1", "--compare", "none", "--ros2", "--out", str(out),
-                env=dict(os.environ, ZENOH_CONFIG=str(cfg)))
+    r = run_cli("run", "paper", "--duration", "5", "--settle-time", "1", "--compare", "none", "--ros2",
+                "--out", str(out), env=dict(os.environ, ZENOH_CONFIG=str(cfg)))
     assert r.returncode == 0, r.stderr[-3000:]
     return {"out": out, "endpoint": loopback(port), "stderr": r.stderr}
 

@@ -7,8 +7,9 @@ JSON Schema from `bridge.telemetry.schemas`, and beside them the Foxglove channe
 `bridge.telemetry.scene`; chunked (zstd) with message and chunk indexes and a summary, each
 flush closing the chunk in progress, so every message is on disk once flushed; a
 `msv-hil run` metadata record (`--meta`, the project's version, the logger's command line)
-and the scenario file as an attachment) and flushes both at least every `FLUSH_S`. `--log-time sim` puts the MCAP's
-`log_time` on simulated time (lockstep runs), `publish_time` staying the bridge's wall
+and the scenario file as an attachment; with `--ros2` a ROS 2 bag beside them,
+`bridge.telemetry.rosbag`) and flushes both at least every `FLUSH_S`. `--log-time sim`
+puts the MCAP's `log_time` on simulated time (lockstep runs), `publish_time` staying the bridge's wall
 clock. It keeps each vessel's final manifest (`<p>/<id>/manifest`) and answers gets for
 it while it runs, and writes them to `DIR/manifest.json`. Killed
 with SIGKILL, both files hold everything but the last flush interval (`read_jsonl` and

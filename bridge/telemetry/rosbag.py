@@ -1,8 +1,9 @@
-"""A run's telemetry as a ROS 2 bag: rosbag2 in MCAP (profile `ros2`, `ros2msg` schemas, CDR), standard messages.
+"""A run's telemetry as a ROS 2 bag: rosbag2 in MCAP (profile `ros2`, `ros2msg`, CDR), standard messages.
 
 `Ros2Bag(DIR)` writes `DIR/` as `ros2 bag record` would (`DIR/<name of DIR>.mcap` and,
-once closed, `metadata.yaml`; `/tf_static` offered transient-local, as tf2 publishes it), with the `rosbags` library (pure Python: the ROS 2 Jazzy message
-definitions, their CDR serialisation and the rosbag2 writer; no ROS installation). msv-log
+once closed, `metadata.yaml`; `/tf_static` offered transient-local, as tf2 publishes it),
+with the `rosbags` library (pure Python: the ROS 2 Jazzy message definitions, their CDR
+serialisation and the rosbag2 writer; no ROS installation). msv-log
 (`--ros2`) feeds it each JSON sample and each derived force record, stamped on the MCAP's
 timeline (`log_time`: simulated time in lockstep runs, receipt time in real time):
 

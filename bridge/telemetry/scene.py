@@ -8,8 +8,8 @@ derived JSON records, each with its topic:
   (foxglove.PoseInFrame in frame `ned`), `/<p>/<id>/tf` (foxglove.FrameTransform `ned` ->
   `<p>/<id>/base`; one channel per vessel, so that each is monotonic in time in a fleet),
   `/<p>/<id>/tf_static` (`map` -> `ned`, a half turn about North, so that the 3D panel's
-  `map` frame has z up; every TRACK_PERIOD_S, so that a seek finds it), and every TRACK_PERIOD_S of simulated time
-  `/<p>/<id>/track` and `/<p>/<id>/reference` (foxglove.SceneUpdate: the track so far;
+  `map` frame has z up; every TRACK_PERIOD_S, so that a seek finds it), and every
+  TRACK_PERIOD_S of simulated time `/<p>/<id>/track` and `/<p>/<id>/reference` (foxglove.SceneUpdate: the track so far;
   the scenario's reference path REFERENCE_SPAN_S behind and ahead, and the reference
   point now). Every field Foxglove's JSON schemas require is filled (covariance unknown,
   zero translation, identity poses, lifetime 0: until replaced), so the messages stay
@@ -113,8 +113,9 @@ class _Vessel:
 
 class Scene:
     """Per-rig state (tracks, last commands, modes); `every` > 0 thins pose, fix and tf to one per
-    `every` simulated seconds (the sample's `t_sim`, or its timeline time if it has none) (the logger's MCAP), `every_wall` > 0 to one per `every_wall`
-    seconds of this process's clock (the live view: a lockstep run goes far faster than a
+    `every` simulated seconds (the sample's `t_sim`, or its timeline time if it has none; the
+    logger's MCAP and the replay), `every_wall` > 0 to one per `every_wall` seconds of this
+    process's clock (the live view: a lockstep run goes far faster than a
     screen needs, and the view must not take the loop's CPU)."""
 
     def __init__(self, scenario: Scenario | None = None, origin: tuple[float, float] = DEFAULT_ORIGIN,
@@ -122,7 +123,7 @@ class Scene:
         self.scenario = scenario
         self.reference = reference_from(scenario.reference) if scenario else None
         self.origin = origin
-        self.every_ns = round(every * 1e9)  # thinning in whole ns: 0.06 - 0.01 is not < 0.05
+        self.every_ns = round(every * 1e9)  # thinning in whole ns: in floats 0.06 - 0.01 < 0.05
         self.every_wall = every_wall
         self.vessels: dict[str, _Vessel] = {}
 
