@@ -509,7 +509,7 @@ def test_live_client_gets_seq_0_of_every_channel_the_manifest_and_late_the_latch
         assert len(early.of("msv/1/event")) == 1  # latched, not repeated
         assert json.loads(late.of("msv/1/manifest")[0][1])["keys"]["msv/1/state"]["published"] == 50
         assert json.loads(late.of("msv/1/event")[0][1])["text"] == "WATCHDOG tripped"
-        assert not [line for line in err if "Callback failed" in line or "Unknown channel" in line], err[-5:]
+        assert not [line for line in err if "Callback failed" in line or "unknown channel" in line.lower()], err[-5:]
 
 
 def rate_hz(times: list[int]) -> float:

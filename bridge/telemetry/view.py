@@ -37,6 +37,7 @@ from foxglove.websocket import Capability, PlaybackCommand, PlaybackState, Playb
 from mcap.exceptions import McapError
 from mcap.reader import NonSeekingReader
 
+from autopilot.telemetry import DEFAULT_RATES_HZ
 from bridge import scenario as scenarios
 from bridge.config import ConfigError
 from bridge.stopping import die_with_launcher, event_on_signals
@@ -136,12 +137,22 @@ class Listener:
         pass
 
 
+# the MAVLink kinds a vessel sends besides ours: the autopilot's ground-station stream, the plant's sensors
+STREAMED = tuple(n.lower() for n in DEFAULT_RATES_HZ if n not in ("HEARTBEAT", "NAMED_VALUE_FLOAT"))
+SENSED = ("hil_gps", "hil_sensor")
+
+
 def vessel_topics(prefix: str, sysid: int, scene: Scene, bridge: str = "main") -> list[tuple[str, type]]:
-    """The channels a vessel of a run has for certain: its keys of our kinds, its manifest, the
-    bridge's stats and its Foxglove channels (the MAVLink kinds of the ground-station stream are
-    made on first use)."""
+    """The channels a vessel of a run has: its keys of our kinds and of the MAVLink kinds it
+    streams (a run without the stream leaves those empty), its manifest, the bridge's stats and
+    its Foxglove channels. Made before any client connects, none of them meets foxglove-sdk
+    0.30's race in which a subscribe right after an advertisement is answered "Unknown channel
+    ID" (measured: 1 to 5 of 200 channels made 5-50 ms apart with a client connected; 95 of 300
+    made back to back); a key of another kind gets its channel at its first sample."""
     base = f"{prefix}/{sysid}"
-    kinds = [*(k for k in KIND_FIELDS if k != "tracking"), *(f"tracking/{n}" for n in TRACKING_VALUES), "manifest"]
+    sensed = SENSED if scene.scenario is not None and scene.scenario.sensing else ()
+    kinds = [*(k for k in KIND_FIELDS if k != "tracking"), *(f"tracking/{n}" for n in TRACKING_VALUES), "manifest",
+             *STREAMED, *sensed]
     return [*((f"{base}/{k}", bytes) for k in kinds), (f"{prefix_keys(prefix).bridge}/{bridge}/stats", bytes),
             *scene.topics("/" + base)]
 
