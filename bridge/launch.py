@@ -32,6 +32,7 @@ import dataclasses
 import json
 import os
 import queue
+import shlex
 import signal
 import subprocess
 import sys
@@ -195,11 +196,21 @@ class Telemetry:
     key_prefix: str = DEFAULT_PREFIX
     view: bool = False
     view_port: int = 0
+    ros2: bool = False  # msv-log --ros2: a ROS 2 bag beside the MCAP
+
+
+def run_meta(sc: Scenario, controller: str, clock: str, vessels: int) -> list[str]:
+    """msv-log's --meta options: what the MCAP's run record says about this run."""
+    seeds = {"seed_disturbance": (sc.random or {}).get("seed"), "seed_sensors": sc.sensors.get("seed")}
+    fields = {"scenario": sc.name, "controller": controller, "clock": clock, "vessels": vessels,
+              **{k: v for k, v in seeds.items() if v is not None},
+              "command": shlex.join(sys.argv)}  # the launching process's command line
+    return [a for k, v in fields.items() for a in ("--meta", f"{k}={v}")]
 
 
 def start_telemetry(kids: Children, out: Path, sc: Scenario, clock: str, tel: Telemetry,
-                    vessels: int = 1, first_system_id: int = 1,
-                    key: Path | None = None) -> tuple[subprocess.Popen, subprocess.Popen, int]:
+                    vessels: int = 1, first_system_id: int = 1, key: Path | None = None,
+                    controller: str = "paper") -> tuple[subprocess.Popen, subprocess.Popen, int]:
     """msv-bridge (publishing the fleet's system ids, and with `key` only frames signed with
     it) and one msv-log on a free loopback endpoint (and the view, if asked); returns the
     bridge, the logger and the bridge's UDP port."""
@@ -207,27 +218,29 @@ def start_telemetry(kids: Children, out: Path, sc: Scenario, clock: str, tel: Te
     (out / "telemetry").mkdir(parents=True, exist_ok=True)
     prefix = ["--key-prefix", tel.key_prefix]
     extra = [a for e in tel.listen for a in ("--listen", e)] + [a for e in tel.connect for a in ("--connect", e)]
-    bridge = kids.start(["bridge.telemetry.publisher", "--listen", endpoint, *extra, *prefix, "--await-loggers", "1",
-                         "--system-ids", f"{first_system_id}-{first_system_id + vessels - 1}",
+    subscribers = 2 if tel.view else 1  # the logger and the view: each must see every sample from seq 0
+    bridge = kids.start(["bridge.telemetry.publisher", "--listen", endpoint, *extra, *prefix, "--await-loggers",
+                         str(subscribers), "--system-ids", f"{first_system_id}-{first_system_id + vessels - 1}",
                          *(("--signing-key", str(key)) if key else ()),
                          "--stats", str(out / "telemetry" / "bridge.json")])
     zenoh_line = wait_line(bridge, "ZENOH")
     tap_port = wait_ready(bridge, "msv-bridge")
     logger = kids.start(["bridge.telemetry.logger", "--connect", endpoint, *prefix, "--out", str(out / "telemetry"),
-                         "--scenario", sc.file, "--log-time", "sim" if clock == "lockstep" else "wall"],
+                         "--scenario", sc.file, "--log-time", "sim" if clock == "lockstep" else "wall",
+                         *run_meta(sc, controller, clock, vessels), *(("--ros2",) if tel.ros2 else ())],
                         drop_env=(CONFIG_ENV,))
-    if wait_line(logger, "READY") is None or wait_line(bridge, "LOGGERS") is None:
-        raise LaunchError("msv-bridge did not see the logger subscribe")
     join = {"endpoints": json.loads(zenoh_line.split(" ", 1)[1]) if zenoh_line else [endpoint],
             "loopback_endpoint": endpoint, "key_prefix": tel.key_prefix, "keys": f"{tel.key_prefix}/**",
             "zenoh_config": os.environ.get(CONFIG_ENV) or None}
-    if tel.view:
+    if tel.view:  # its channels advertised before any sample: a client that connects at once gets seq 0
         view = kids.start(["bridge.telemetry.view", "--connect", endpoint, *prefix, "--scenario", sc.file,
-                           "--port", str(tel.view_port)], drop_env=(CONFIG_ENV,))
+                           "--port", str(tel.view_port), "--system-ids", f"{first_system_id}-{first_system_id + vessels - 1}"], drop_env=(CONFIG_ENV,))
         line = wait_line(view, "VIEW")
         if line is None:
             raise LaunchError("msv-hil view did not start", 2 if view.poll() == 2 else 1)
         join["view"] = line.split()[1]
+    if wait_line(logger, "READY") is None or wait_line(bridge, "LOGGERS") is None:
+        raise LaunchError("msv-bridge did not see the logger" + (" and the view" if tel.view else "") + " subscribe")
     (out / "telemetry" / "join.json").write_text(json.dumps(join, indent=2))
     print(f"msv-hil: telemetry on zenoh {', '.join(join['endpoints'])}, keys {join['keys']}"
           + (f"; live view {join['view']}" if "view" in join else ""), file=sys.stderr, flush=True)
@@ -369,7 +382,8 @@ def run(sc: Scenario, controller: str, clock: str, out: Path,
         tap = ()
         gcs_args = [a for e in endpoints for a in ("--gcs", e)] or ["--no-gcs"]
         if telemetry:  # the plant taps its link to the bridge; the autopilot's ground-station streams go there too
-            bridge, logger, tap_port = start_telemetry(kids, out, sc, clock, telemetry, vessels, first_system_id, key)
+            bridge, logger, tap_port = start_telemetry(kids, out, sc, clock, telemetry, vessels, first_system_id, key,
+                                                       controller)
             # the tap and the bridge stream are signed with the run key whatever the link: the bridge takes no other
             tap = ("--tap", str(tap_port), "--tap-key", str(key))
             gcs_args += ["--bridge", f"{LOOPBACK}:{tap_port}", "--bridge-key", str(key)]  # send-only: takes no command

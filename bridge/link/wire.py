@@ -508,6 +508,12 @@ KIND_FIELDS = {
                   "system_status": ("string", "", "MAV_STATE_* name")},
     "tracking": {"value": ("number", "", "TRK_ERR in m; EVENTS_U, EVENTS_R, SETPOINTS as counts")},
 }
+TRACKING_VALUES = {  # the `value` of each tracking/<NAME> the autopilot sends (autopilot/telemetry.py)
+    "TRK_ERR": ("number", "m", "distance from the boat to the reference point"),
+    "EVENTS_U": ("number", "1", "surge trigger events so far"),
+    "EVENTS_R": ("number", "1", "yaw trigger events so far"),
+    "SETPOINTS": ("number", "1", "set-points sent so far"),
+}
 _MAVLINK_JSON_TYPE = {"char": "string", "float": "number", "double": "number"}
 
 
