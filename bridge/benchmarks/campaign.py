@@ -1,7 +1,9 @@
 """Boat-steps/s of the campaign's batch engine (`paper` controller) at 1, 100, 1,000 and
 10,000 boats, in one process and on two Dask worker processes, beside the single
-in-process run (`msv-hil run --transport inprocess`) measured in the same run; and the
-memory a boat takes in the batch (tracemalloc's peak over a 1,000-boat batch).
+in-process run (`msv-hil run --transport inprocess`) measured in the same run; the
+memory a boat takes in the batch (tracemalloc's peak over a 1,000-boat batch); and the
+single-run core path a realistic campaign takes (cs2-hil with sensors, estimator and
+thrusters under `noise-aware-aw`, `bridge.campaign.single`), per process.
 
     python -m bridge.benchmarks.campaign [--quick]
 """
@@ -15,6 +17,7 @@ import tracemalloc
 
 from bridge import inprocess
 from bridge.campaign.engine import simulate
+from bridge.campaign.single import simulate as simulate_single
 from bridge.scenario import load
 
 BOATS = (1, 100, 1000, 10000)
@@ -81,7 +84,15 @@ def measure(quick: bool = False) -> dict:
     best = max(v["boat_steps_per_s"] for group in rates.values() for v in group.values())
     return {"single_inprocess_steps_per_s": single_rate, "single_duration_s": sc.duration, **rates,
             "best_boat_steps_per_s": best, "best_to_single": best / single_rate,
-            "memory_per_boat_bytes": memory_per_boat()}
+            "memory_per_boat_bytes": memory_per_boat(), "realistic": realistic_rate(quick)}
+
+
+def realistic_rate(quick: bool = False) -> dict:
+    """Boat-steps/s of the single-run core path on cs2-hil (what realistic.toml flies)."""
+    sc = load("cs2-hil").with_duration(20.0 if quick else 60.0, settle_time=10.0)
+    t0 = time.perf_counter()
+    simulate_single([sc, sc], "noise-aware-aw")
+    return {"boats": 2, "duration_s": sc.duration, "boat_steps_per_s": 2 * sc.samples / (time.perf_counter() - t0)}
 
 
 def report_lines(v: dict) -> list[str]:
@@ -95,6 +106,12 @@ def report_lines(v: dict) -> list[str]:
         lines.append(f"| {int(n):,} | {one['boat_steps_per_s']:,.0f} | {two['boat_steps_per_s']:,.0f} |")
     lines += ["", f"Best: {v['best_boat_steps_per_s']:,.0f} boat-steps/s, {v['best_to_single']:.0f}x the single run; "
               f"memory per boat {v['memory_per_boat_bytes'] / 1024:.1f} KiB (tracemalloc peak over 1,000 boats)."]
+    if "realistic" in v:
+        r = v["realistic"]
+        lines += ["", f"The realistic boat (cs2-hil: sensors, estimator, thrusters; `noise-aware-aw`) on the "
+                  f"single-run core path (`bridge.campaign.single`), {r['boats']} runs of {r['duration_s']:g} s in one "
+                  f"process: {r['boat_steps_per_s']:,.0f} boat-steps/s, {r['boat_steps_per_s'] / v['best_boat_steps_per_s']:.3f} "
+                  "of the ideal boat's best batch figure."]
     return lines
 
 
