@@ -5,11 +5,13 @@ from __future__ import annotations
 
 import json
 import re
+import shutil
 import subprocess
 import sys
 
 import numpy as np
 import psutil
+import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
@@ -180,3 +182,66 @@ def test_a_killed_worker_loses_no_chunk(cluster, tmp_path):
     workers[0].kill9()  # its running chunk is rerun on the other worker
     assert camp.p.wait(timeout=300) == 0, camp.output()
     _complete(out)
+
+
+# -- --resume verifies what it resumes ----------------------------------------------------------
+@pytest.fixture(scope="module")
+def finished(cluster, tmp_path_factory):
+    """One finished small campaign (its file, its out directory and its rows), for the resume
+    tests to damage copies of."""
+    address, _, procs = cluster
+    d = tmp_path_factory.mktemp("finished")
+    path = _write(d, SMALL.format(duration=2.0))
+    camp = procs.start("bridge.cli", "campaign", str(path), "--out", str(d / "out"), "--scheduler", address)
+    assert camp.p.wait(timeout=300) == 0, camp.output()
+    return path, d / "out", _complete(d / "out")
+
+
+def _truncate(chunks):
+    p = chunks / "paper-0000002.parquet"
+    p.write_bytes(p.read_bytes()[: p.stat().st_size // 2])
+    return ["paper-0000002.parquet"]
+
+
+def _swap(chunks):  # a whole, valid Parquet file, of the same campaign, under another chunk's name
+    shutil.copyfile(chunks / "los-pid-0000004.parquet", chunks / "paper-0000004.parquet")
+    return ["paper-0000004.parquet"]
+
+
+def _flip(chunks):  # one byte of a data page changed: the file still parses, its page checksum fails
+    p = chunks / "los-pid-0000000.parquet"
+    data = bytearray(p.read_bytes())
+    data[len(data) // 3] ^= 0x10
+    p.write_bytes(bytes(data))
+    return ["los-pid-0000000.parquet"]
+
+
+@pytest.mark.parametrize("damage", [_truncate, _swap, _flip], ids=["truncated", "another-chunks-file", "bit-flip"])
+def test_resume_reruns_a_chunk_file_that_does_not_verify(cluster, finished, tmp_path, damage):
+    address, _, procs = cluster
+    path, done, rows = finished
+    out = tmp_path / "out"
+    shutil.copytree(done, out)
+    (out / "runs.parquet").unlink()
+    names = damage(out / "chunks")
+    kept = {p.name: p.stat().st_ino for p in (out / "chunks").glob("*.parquet") if p.name not in names}
+    again = procs.start("bridge.cli", "campaign", str(path), "--out", str(out), "--scheduler", address, "--resume")
+    assert again.p.wait(timeout=300) == 0, again.output()
+    said = [line for line in again.output() if line.startswith("msv-hil:")]
+    assert len(said) == 1 and "1 of 8 chunk files do not verify" in said[0] and names[0] in said[0], said
+    assert (out / "chunks" / (names[0] + ".rejected")).exists()  # set aside, not deleted
+    assert {p.name: p.stat().st_ino for p in (out / "chunks").glob("*.parquet") if p.name not in names} == kept
+    timing = ("wall_time_s", "steps_per_s")  # the chunk's own wall clock
+    again_rows = _complete(out)
+    assert {k: v for k, v in again_rows.items() if k not in timing} == {k: v for k, v in rows.items() if k not in timing}
+
+
+def test_final_table_must_hold_exactly_the_campaigns_runs(tmp_path):
+    from bridge.campaign import runner
+    from bridge.launch import LaunchError
+    camp = spec.load(_write(tmp_path, SMALL.format(duration=2.0)))
+    pairs = [(c, r) for c in camp.controllers for r in range(camp.runs)]
+    runner.check_rows(pa.table({"controller": [c for c, _ in pairs], "run": [r for _, r in pairs]}), camp)
+    pairs[3] = pairs[2]  # one run twice, one missing
+    with pytest.raises(LaunchError, match="1 duplicated .*1 missing"):
+        runner.check_rows(pa.table({"controller": [c for c, _ in pairs], "run": [r for _, r in pairs]}), camp)

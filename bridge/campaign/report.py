@@ -193,8 +193,9 @@ def worst(rows: dict, camp: specs.Campaign, out: Path) -> list[str]:
 def write(camp: specs.Campaign, chunk_files, out: Path) -> dict:
     """runs.parquet, summary.md/.csv, figures/ and worst/ from the chunk files."""
     import pyarrow.parquet as pq
-    from bridge.campaign.runner import read_rows
+    from bridge.campaign.runner import check_rows, read_rows
     table = read_rows(chunk_files).sort_by([("controller", "ascending"), ("run", "ascending")])
+    check_rows(table, camp)  # exactly the campaign's runs, each once, or nothing is written
     pq.write_table(table, out / "runs.parquet")
     rows = _table(table)
     model_ratios(rows, camp)

@@ -6,9 +6,14 @@ processes with one thread each: the work is numpy-bound); ``scheduler`` names a 
 one (``dask scheduler`` / ``dask worker``), whose workers must import this project.
 
 Nothing is lost or done twice: a chunk file appears only complete (written to a
-temporary name, then renamed); a chunk whose file exists is not submitted again; a task
-on a worker that dies is rerun by the scheduler on another; a campaign stopped by Ctrl-C
-or killed leaves the finished chunks on disk and nothing else.
+temporary name, synced, then renamed); a task on a worker that dies is rerun by the
+scheduler on another; a campaign stopped by Ctrl-C or killed leaves the finished chunks on
+disk and nothing else. A chunk file carries what proves it (`PROOF_KEY` in its Parquet
+metadata: the campaign's fingerprint, the chunk id, its controller and runs; page checksums),
+and a chunk is skipped only if its file verifies (`verify_chunk`: it reads, checksums and
+all, and holds exactly that chunk's rows); one that does not is set aside as
+``<id>.parquet.rejected`` and run again, said in one line. The final table is checked for
+exactly the expected (controller, run) pairs before `runs.parquet` is written.
 """
 from __future__ import annotations
 
@@ -47,18 +52,83 @@ def run_chunk(base: dict, draws: list[dict], first: int, controller: str, name: 
     return rows
 
 
-def write_rows(rows: dict, path: Path) -> None:
+PROOF_KEY = b"msv-hil.chunk"  # the Parquet key-value metadata that proves a chunk file
+
+
+def proof(camp: specs.Campaign, cid: str, controller: str, first: int, end: int) -> dict:
+    """What a chunk file must carry to be taken as chunk ``cid`` of this campaign."""
+    return {"campaign": camp.fingerprint(), "name": camp.name, "chunk": cid, "controller": controller,
+            "runs": [first, end]}
+
+
+def write_rows(rows: dict, path: Path, chunk: dict | None = None) -> None:
+    """The rows as Parquet with page checksums (and ``chunk``'s proof in its metadata): written
+    to a temporary name, synced, then renamed, so the file is there only complete."""
     import pyarrow as pa
     import pyarrow.parquet as pq
+    table = pa.table(rows)
+    if chunk is not None:
+        table = table.replace_schema_metadata({PROOF_KEY: json.dumps(chunk, sort_keys=True).encode()})
     tmp = path.with_suffix(".tmp")
-    pq.write_table(pa.table(rows), tmp)
+    with open(tmp, "wb") as fh:
+        pq.write_table(table, fh, write_page_checksum=True)
+        fh.flush()
+        os.fsync(fh.fileno())
     os.replace(tmp, path)
+
+
+def _read(path) -> "pa.Table":  # noqa: F821
+    import pyarrow.parquet as pq
+    return pq.read_table(path, page_checksum_verification=True)
+
+
+def verify_chunk(path: Path, expected: dict) -> str | None:
+    """None if ``path`` is chunk ``expected`` (see `proof`) whole; else why not, in a few words."""
+    import pyarrow as pa
+    try:
+        table = _read(path)
+    except FileNotFoundError:
+        return "missing"
+    except (OSError, ValueError, pa.ArrowException) as exc:
+        return f"unreadable ({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})"
+    raw = (table.schema.metadata or {}).get(PROOF_KEY)
+    try:
+        got = json.loads(raw) if raw is not None else None
+    except ValueError:
+        got = None
+    if not isinstance(got, dict):
+        return "carries no proof of its chunk"
+    for key in ("campaign", "chunk"):
+        if got.get(key) != expected[key]:
+            return f"holds {key} {got.get(key)!r}, not {expected[key]!r}"
+    first, end = expected["runs"]
+    names = table.column_names
+    if "run" not in names or table.column("run").to_pylist() != list(range(first, end)):
+        return f"does not hold exactly runs {first}..{end - 1}"
+    if "controller" not in names or set(table.column("controller").to_pylist()) != {expected["controller"]}:
+        return f"does not hold {expected['controller']} runs only"
+    return None
 
 
 def read_rows(paths) -> "pa.Table":  # noqa: F821
     import pyarrow as pa
-    import pyarrow.parquet as pq
-    return pa.concat_tables([pq.read_table(p) for p in paths], promote_options="default")
+    return pa.concat_tables([_read(p) for p in paths], promote_options="default")
+
+
+def check_rows(table, camp: specs.Campaign) -> None:
+    """The final table holds each (controller, run) of the campaign exactly once, or LaunchError."""
+    from collections import Counter
+    from bridge.launch import LaunchError
+    got = Counter(zip(table.column("controller").to_pylist(), table.column("run").to_pylist()))
+    want = {(c, r) for c in camp.controllers for r in range(camp.runs)}
+    doubled = sorted(k for k, n in got.items() if n > 1)
+    missing = sorted(want - set(got))
+    foreign = sorted(set(got) - want)
+    if doubled or missing or foreign:
+        parts = [f"{len(v)} {what} (first {v[0][0]} run {v[0][1]})" for what, v in
+                 (("duplicated", doubled), ("missing", missing), ("not of this campaign", foreign)) if v]
+        raise LaunchError(f"campaign {camp.name}: the chunks' rows are not the campaign's runs: {', '.join(parts)}; "
+                          "runs.parquet not written (run it again with --resume)")
 
 
 class CampaignProgress:
@@ -114,7 +184,22 @@ def prepare(camp: specs.Campaign, out: Path, resume: bool) -> list[tuple]:
         meta.write_text(json.dumps(info, indent=2) + "\n")
     for stale in (out / "chunks").glob("*.tmp"):
         stale.unlink()
-    return [c for c in camp.chunks() if not (out / "chunks" / f"{c[0]}.parquet").exists()]
+    todo, rejected = [], []
+    for c in camp.chunks():
+        path = out / "chunks" / f"{c[0]}.parquet"
+        if not path.exists():
+            todo.append(c)
+            continue
+        why = verify_chunk(path, proof(camp, *c))
+        if why is not None:
+            os.replace(path, path.with_name(path.name + ".rejected"))  # kept aside, never read again
+            rejected.append(f"{path.name} {why}")
+            todo.append(c)
+    if rejected:
+        shown = "; ".join(rejected[:5]) + (f"; and {len(rejected) - 5} more" if len(rejected) > 5 else "")
+        print(f"msv-hil: campaign {camp.name}: {len(rejected)} of {len(camp.chunks())} chunk files do not verify, "
+              f"running them again: {shown}", file=sys.stderr, flush=True)
+    return todo
 
 
 def client_for(workers: int, scheduler: str | None):
@@ -129,7 +214,7 @@ def client_for(workers: int, scheduler: str | None):
 
 def run(camp: specs.Campaign, out: Path, workers: int = 2, scheduler: str | None = None,
         resume: bool = False) -> list[Path]:
-    """Run the chunks not yet on disk; return every chunk file of the campaign."""
+    """Run the chunks without a file on disk that verifies; return every chunk file of the campaign."""
     todo = prepare(camp, out, resume)
     steps = camp.scenario(0).samples * camp.scenario(0).sensor_every
     done_runs = camp.runs * len(camp.controllers) - sum(c[3] - c[2] for c in todo)
@@ -139,11 +224,11 @@ def run(camp: specs.Campaign, out: Path, workers: int = 2, scheduler: str | None
         client, cluster = client_for(workers, scheduler)
         try:
             futures = {client.submit(run_chunk, camp.base, list(camp.draws[a:b]), a, ctrl, camp.name, camp.file,
-                                     key=f"{camp.fingerprint()}-{cid}", pure=False): (cid, a, b)
+                                     key=f"{camp.fingerprint()}-{cid}", pure=False): (cid, ctrl, a, b)
                        for cid, ctrl, a, b in todo}
             for fut in as_completed(futures):
-                cid, a, b = futures[fut]
-                write_rows(fut.result(), out / "chunks" / f"{cid}.parquet")
+                cid, ctrl, a, b = futures[fut]
+                write_rows(fut.result(), out / "chunks" / f"{cid}.parquet", proof(camp, cid, ctrl, a, b))
                 progress.update(b - a)
                 fut.release()
         finally:
