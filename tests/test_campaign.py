@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import re
+import resource
 import shutil
 import subprocess
 import sys
@@ -245,3 +246,46 @@ def test_final_table_must_hold_exactly_the_campaigns_runs(tmp_path):
     pairs[3] = pairs[2]  # one run twice, one missing
     with pytest.raises(LaunchError, match="1 duplicated .*1 missing"):
         runner.check_rows(pa.table({"controller": [c for c, _ in pairs], "run": [r for _, r in pairs]}), camp)
+
+
+# -- a huge grid is walked, never built --------------------------------------------------------
+HUGE = """
+[campaign]
+name = "huge"
+scenario = "paper"
+controllers = ["paper"]
+runs = 100
+seed = 1
+
+[set]
+"scenario.duration" = 2.0
+"scenario.settle_time" = 1.0
+""" + "".join(f'\n[vary."{key}"]\ngrid = [{", ".join(str(1 + i / 1000) for i in range(64))}]\nrelative = true\n'
+              for key in ("plant.overrides.m", "plant.overrides.I_z", "controller.k11", "controller.k21",
+                          "disturbance.scale"))
+
+
+def test_a_grid_of_a_billion_points_is_walked_in_bounded_memory(tmp_path):
+    """Five grid keys of 64 values (1.07e9 points): before, the product was built in memory
+    (a MemoryError traceback after 31.6 s under a 6 GB cap); now each run's point is its index
+    in mixed radix, under a 1 GiB address-space cap."""
+    path = _write(tmp_path, HUGE)
+    probe = ("import itertools, json, resource, sys\n"
+             "from bridge.campaign import spec\n"
+             "c = spec.load(sys.argv[1])\n"
+             "keys = [k for k, _ in c.draws.grid]\n"
+             "want = next(itertools.islice(itertools.product(*(v for _, v in c.draws.grid)), 99, None))\n"
+             "print(json.dumps({'size': c.draws.grid_size, 'last': [c.draws[99][k] for k in keys], "
+             "'want': list(want), 'factors': [c.draws.factors[k] for k in keys], "
+             "'maxrss_kb': resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}))\n")
+
+    def cap():
+        resource.setrlimit(resource.RLIMIT_AS, (1 << 30, 1 << 30))
+
+    p = subprocess.run([sys.executable, "-c", probe, str(path)], capture_output=True, text=True, timeout=120,
+                       preexec_fn=cap)
+    assert p.returncode == 0, p.stderr[-2000:]
+    got = json.loads(p.stdout)
+    assert got["size"] == 64 ** 5
+    assert got["last"] == [w * f for w, f in zip(got["want"], got["factors"])]  # itertools.product's order
+    assert got["maxrss_kb"] < 400_000, got

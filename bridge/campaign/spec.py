@@ -27,13 +27,12 @@ from __future__ import annotations
 
 import copy
 import hashlib
-import itertools
 import json
 import math
 import re
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -70,7 +69,7 @@ class Campaign:
     seed: int
     chunk_runs: int
     vary: dict  # key -> distribution table
-    draws: tuple  # per run: {key: value}
+    draws: "Draws"  # per run: {key: value}, made on demand
 
     def document(self, run: int) -> dict:
         """The scenario document of draw ``run``."""
@@ -205,25 +204,57 @@ def _distribution(key: str, table: Any, file) -> tuple[str, Any, bool]:
     return kind, arg, relative
 
 
-def _draw(vary: dict, runs: int, seed: int) -> list[dict]:
-    rng = np.random.default_rng(seed)
-    columns: dict[str, list] = {}
-    grid_keys = sorted(k for k, (kind, _, _) in vary.items() if kind == "grid")
-    for key in sorted(vary):
-        kind, arg, _ = vary[key]
-        if kind == "uniform":
-            columns[key] = [float(x) for x in rng.uniform(arg[0], arg[1], runs)]
-        elif kind == "normal":
-            columns[key] = [float(x) for x in rng.normal(arg[0], arg[1], runs)]
-        elif kind == "integers":
-            columns[key] = [int(x) for x in rng.integers(arg[0], arg[1], runs, endpoint=True)]
-        elif kind == "choice":
-            columns[key] = [arg[int(i)] for i in rng.integers(0, len(arg), runs)]
-    if grid_keys:
-        points = list(itertools.product(*(vary[k][1] for k in grid_keys)))
-        for j, key in enumerate(grid_keys):
-            columns[key] = [points[i % len(points)][j] for i in range(runs)]
-    return [{k: columns[k][i] for k in sorted(columns)} for i in range(runs)]
+class Draws(Sequence):
+    """Every run's drawn values, made on demand (a run's ``{key: value}`` by index or slice):
+    random keys as columns of the draws (8 bytes a run; a choice as indices into its list), grid
+    keys from the run's index in mixed radix (the last grid key varies fastest, as
+    ``itertools.product`` orders them), so a grid of any size costs its value lists only."""
+
+    def __init__(self, vary: dict, runs: int, seed: int, factors: dict | None = None):
+        rng = np.random.default_rng(seed)
+        self.runs = runs
+        self.factors = dict(factors or {})  # key -> the base value a relative key multiplies
+        self.columns: dict[str, tuple[str, np.ndarray, list]] = {}
+        for key in sorted(vary):  # the draws in sorted key order, one column per key
+            kind, arg, _ = vary[key]
+            if kind == "uniform":
+                self.columns[key] = (kind, rng.uniform(arg[0], arg[1], runs), arg)
+            elif kind == "normal":
+                self.columns[key] = (kind, rng.normal(arg[0], arg[1], runs), arg)
+            elif kind == "integers":
+                self.columns[key] = (kind, rng.integers(arg[0], arg[1], runs, endpoint=True), arg)
+            elif kind == "choice":
+                self.columns[key] = (kind, rng.integers(0, len(arg), runs), arg)
+        self.grid = [(k, vary[k][1]) for k in sorted(k for k, (kind, _, _) in vary.items() if kind == "grid")]
+        self.grid_size = math.prod(len(values) for _, values in self.grid)
+        self.keys = sorted(list(self.columns) + [k for k, _ in self.grid])
+
+    def with_factors(self, factors: dict) -> "Draws":
+        new = copy.copy(self)
+        new.factors = dict(factors)
+        return new
+
+    def __len__(self) -> int:
+        return self.runs
+
+    def __getitem__(self, i):
+        if isinstance(i, slice):
+            return [self[j] for j in range(*i.indices(self.runs))]
+        if i < 0:
+            i += self.runs
+        if not 0 <= i < self.runs:
+            raise IndexError(f"run {i} of {self.runs}")
+        out = {}
+        for key, (kind, col, arg) in self.columns.items():
+            x = col[i]
+            out[key] = arg[int(x)] if kind == "choice" else (int(x) if kind == "integers" else float(x))
+        index = i % self.grid_size if self.grid else 0
+        for key, values in reversed(self.grid):
+            index, digit = divmod(index, len(values))
+            out[key] = values[digit]
+        for key, factor in self.factors.items():
+            out[key] = out[key] * factor
+        return {k: out[k] for k in self.keys}
 
 
 def load(path: str | Path) -> Campaign:
@@ -274,36 +305,35 @@ def load(path: str | Path) -> Campaign:
             raise ConfigError(file, f"vary.{key}", "cannot vary within a campaign (one time grid, model and "
                               "network per batch); set it in [set] or the base scenario")
         vary[key] = _distribution(key, table, file)
-    draws = _draw(vary, head["runs"], head["seed"])
-    for key, (kind, arg, relative) in vary.items():
-        if relative:
-            b = _base_value(base_sc, base, key, file, f"vary.{key}")
-            for d in draws:
-                d[key] = d[key] * b
+    draws = Draws(vary, head["runs"], head["seed"])
+    draws = draws.with_factors({key: _base_value(base_sc, base, key, file, f"vary.{key}")
+                                for key, (_, _, relative) in vary.items() if relative})
     chunk = head["chunk_runs"] or max(1, int(CHUNK_BOAT_STEPS // max(1, base_sc.samples * base_sc.sensor_every)))
     camp = Campaign(name=head["name"], file=file, description=head["description"], base=base,
                     base_file=str(base_path), controllers=tuple(controllers), runs=head["runs"], seed=head["seed"],
                     chunk_runs=min(chunk, head["runs"]), vary={k: list(v) for k, v in vary.items()},
-                    draws=tuple(draws))
+                    draws=draws)
     validate_runs(camp)
     return camp
 
 
 def validate_runs(camp: Campaign) -> None:
-    """Build every run's scenario (as a scenario file is checked) before anything runs."""
+    """Build every run's scenario (as a scenario file is checked) before anything runs; each
+    is checked against the first and dropped (memory stays that of one)."""
     from bridge.campaign.engine import check_uniform
-    built = []
+    first = None
     for i in range(camp.runs):
         try:
-            built.append(camp.scenario(i))
+            sc = camp.scenario(i)
         except ValueError as exc:  # ConfigError, or a key the base scenario lacks
             key = exc.key if isinstance(exc, ConfigError) else "value"
             msg = str(exc).split(": ", 2)[-1] if isinstance(exc, ConfigError) else str(exc)
             raise ConfigError(camp.file, f"run {i}: {key}", f"{msg} (drawn: {_drawn_text(camp.draws[i])})") from None
-    try:
-        check_uniform(built)
-    except ValueError as exc:
-        raise ConfigError(camp.file, "vary", str(exc)) from None
+        first = sc if first is None else first
+        try:
+            check_uniform([first, sc])
+        except ValueError as exc:
+            raise ConfigError(camp.file, "vary", str(exc)) from None
 
 
 def _drawn_text(values: dict) -> str:
