@@ -15,11 +15,17 @@ and why, and no figures.
 """
 from __future__ import annotations
 
+import os
+import sys
+
+if __name__ == "__main__" or os.path.basename(sys.argv[0]) == "msv-hil":  # run as the command
+    from bridge.stopping import quiet_start_up
+    quiet_start_up("msv-hil")  # the imports below take a second: Ctrl-C in it gives one line
+
 import argparse
 import dataclasses
 import json
 import shutil
-import sys
 import threading
 from pathlib import Path
 

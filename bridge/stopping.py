@@ -12,6 +12,10 @@ the launcher stops). `finishing()` ignores them all from then on (work done, rec
 being written). Processes whose work runs in threads (zenoh callbacks) wait on an Event
 the signals set instead.
 
+A command's start-up (`quiet_start_up`, the first thing `msv-hil` does, before its
+imports take their second or so): a stop signal ends it with one line and 128 + the
+signal's number; nothing has been started yet.
+
 The launcher: `interrupt_on_signals` turns the first SIGINT, SIGTERM or SIGHUP into
 `Interrupted` (a KeyboardInterrupt) and ignores later ones, so that stopping the
 children is never cut short. The records a process writes at its end include its peak
@@ -92,6 +96,21 @@ def interrupt_on_signals() -> dict:
         raise Interrupted(signum)
 
     return {sig: signal.signal(sig, first) for sig in STOP_SIGNALS}
+
+
+def quiet_start_up(program: str) -> None:
+    """Until `interrupt_on_signals` takes over: SIGINT, SIGTERM or SIGHUP ends the program
+    with one line (`PROGRAM: interrupted by SIGINT while starting; nothing was started`) and
+    status 128 + the signal's number, instead of a traceback from whatever import it cut.
+    A signal the caller ignores (nohup) stays ignored."""
+    def early(signum, _frame):
+        os.write(2, f"{program}: interrupted by {signal.Signals(signum).name} while starting; "
+                    "nothing was started\n".encode())
+        os._exit(128 + signum)
+
+    for sig in STOP_SIGNALS:
+        if signal.getsignal(sig) is not signal.SIG_IGN:
+            signal.signal(sig, early)
 
 
 def restore(handlers: dict) -> None:

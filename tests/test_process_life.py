@@ -209,3 +209,36 @@ def test_a_fleet_beyond_the_system_id_range_is_refused_at_once(tmp_path, capsys)
     assert not (tmp_path / "out").exists()
     with pytest.raises(ValueError):
         launch.run(load("paper"), "paper", "lockstep", tmp_path / "out", vessels=255)
+
+
+# -- Ctrl-C while the command starts ---------------------------------------------------------
+def _loaded(pid: int, library: str, timeout: float = 60.0) -> None:
+    """Return once the process has mapped `library` (it is in that import): an event read
+    from /proc/PID/maps, no sleep."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            with open(f"/proc/{pid}/maps") as maps:
+                if library in maps.read():
+                    return
+        except FileNotFoundError:
+            raise AssertionError(f"pid {pid} ended before it loaded {library}") from None
+    raise TimeoutError(f"pid {pid} did not load {library} in {timeout} s")
+
+
+@pytest.mark.parametrize("library", ["_multiarray_umath", "ft2font", "zenoh.abi3"],
+                         ids=["numpy", "matplotlib", "zenoh"])
+def test_ctrl_c_while_starting_gives_one_line_and_130(tmp_path, library):
+    """SIGINT during the second or so of imports before `msv-hil run` starts anything (at the
+    moment numpy, matplotlib or zenoh is loaded): before, a ~25-line traceback."""
+    out = tmp_path / "out"
+    with Procs() as procs:
+        run = procs.start(*_run(out), new_session=True)
+        _loaded(run.pid, library)
+        os.kill(run.pid, signal.SIGINT)
+        assert run.p.wait(timeout=60) == 130
+        err = run.output("err")
+    assert len(err) == 1 and err[0].startswith("msv-hil: interrupted by SIGINT"), err
+    assert not (out / "figures").exists()
+    assert not (out / "metrics.json").exists() or json.loads((out / "metrics.json").read_text())["complete"] is False
+    assert not mentioning(out)  # nothing it might have started is left
