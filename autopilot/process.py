@@ -39,6 +39,7 @@ from autopilot.telemetry import heartbeat_fields
 from autopilot.variants import VARIANTS
 from bridge.link.endpoints import open_link
 from bridge.process_common import add_link, add_signing_key, add_system_id, go_live, inputs, refuse, seconds
+from bridge.record import write_text_whole
 from bridge.stopping import die_with_launcher, finishing, peak_rss_kib, saved
 from bridge.link.wire import load_signing_key, mavlink, usec
 
@@ -103,7 +104,7 @@ class AutopilotProcess:
                 "failsafe_entries": self.failsafe_entries, "failsafe": self.node.vehicle.failsafe,
                 "gcs": self.gcs.as_dict() if self.gcs else None,
                 "gcs_tlog": self.gcs.tlog.as_dict() if self.gcs and self.gcs.tlog else None}
-        (out / "autopilot.json").write_text(json.dumps(info, indent=2))
+        write_text_whole(out / "autopilot.json", json.dumps(info, indent=2))
 
 
 def run_over(sc, clock: str, telemetry_timeout: float) -> int:

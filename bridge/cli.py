@@ -38,7 +38,7 @@ from bridge.launch import MAX_VESSELS, LaunchError
 from bridge.progress import Progress
 from bridge.results import RunResult, cell, write_csv, write_metrics
 from bridge.stopping import interrupt_on_signals, restore
-from bridge.telemetry.session import DEFAULT_PREFIX, concrete_key
+from bridge.telemetry.session import DEFAULT_PREFIX, concrete_key, config
 
 COMPARISON = "no-sat-comp"
 TABLE_KEYS = ("rms_position_error_m", "max_position_error_m", "final_position_error_m", "rms_heading_error_rad",
@@ -236,6 +236,7 @@ def telemetry_options(args):
         raise ConfigError("command line", "--transport inprocess", "has no telemetry: use --transport mavlink")
     if not 0 <= args.view_port <= 65535:
         raise ConfigError("command line", "--view-port", f"{args.view_port}: must be 0..65535")
+    config(args.zenoh_listen, args.zenoh_connect, options=("--zenoh-listen", "--zenoh-connect"))  # checks each
     return Telemetry(tuple(args.zenoh_listen), tuple(args.zenoh_connect), args.key_prefix, args.view, args.view_port)
 
 
@@ -346,8 +347,16 @@ def cmd_bench(args) -> int:
     return suite.main(Path(args.out), quick=args.quick)
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """A usage error is one line naming the argument (and where the usage is), exit 2: not the
+    whole usage first. Its sub-command parsers are of this class too."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: {message}; see {self.prog} --help\n")
+
+
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="msv-hil", description=__doc__.split("\n")[0])
+    p = OneLineParser(prog="msv-hil", description=__doc__.split("\n")[0])
     sub = p.add_subparsers(dest="command", required=True)
 
     def common(sp, scenario_default):

@@ -1,9 +1,30 @@
 """Column recorder for time series: cheap appends on the hot path, numpy arrays after."""
 from __future__ import annotations
 
+import os
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
+
+
+def write_whole(path: str | Path, write: Callable) -> None:
+    """``write(file)`` into a temporary file beside ``path``, then renamed to it: the file is
+    there whole or not at all (a full disk leaves no 0-byte or cut-off record that could pass
+    for a result). An error removes the temporary file and is raised."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with open(tmp, "wb") as fh:
+            write(fh)
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def write_text_whole(path: str | Path, text: str) -> None:
+    write_whole(path, lambda fh: fh.write(text.encode()))
 
 
 class Recorder:
@@ -19,7 +40,8 @@ class Recorder:
         return {c: table[:, i] for i, c in enumerate(self.columns)}
 
     def save(self, path: str | Path) -> None:
-        np.savez(path, **self.arrays())
+        arrays = self.arrays()
+        write_whole(path, lambda fh: np.savez(fh, **arrays))
 
 
 def load(path: str | Path) -> dict[str, np.ndarray]:

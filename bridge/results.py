@@ -8,6 +8,7 @@ every transport.
 from __future__ import annotations
 
 import csv
+import io
 import json
 import math
 import statistics
@@ -17,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from autopilot.reference import reference_from
+from bridge.record import write_text_whole, write_whole
 from bridge.scenario import Scenario
 
 SATURATED_SHARE = 0.9  # a channel is saturated when |tau| >= 0.9 |tau_M| on its side
@@ -199,11 +201,16 @@ def write_csv(result: RunResult, path: Path) -> None:
     err = position_error(result)
     cols = list(s) + [k for k in log if k != "t"] + ["position_error"]
     data = [s[k] for k in s] + [log[k] for k in log if k != "t"] + [err]
-    with path.open("w", newline="") as fh:
+    def write(raw) -> None:
+        fh = io.TextIOWrapper(raw, newline="", write_through=True)
         w = csv.writer(fh)
         w.writerow(cols)
         for row in zip(*data):
             w.writerow([f"{v:.10g}" for v in row])
+        fh.flush()
+        fh.detach()
+
+    write_whole(path, write)  # whole or not at all
 
 
 def write_metrics(result: RunResult, path: Path, extra: dict | None = None) -> dict:
@@ -214,7 +221,7 @@ def write_metrics(result: RunResult, path: Path, extra: dict | None = None) -> d
         m["latency_us"] = lat
     if extra:
         m.update(extra)
-    path.write_text(json.dumps(m, indent=2, sort_keys=False) + "\n")
+    write_text_whole(path, json.dumps(m, indent=2, sort_keys=False) + "\n")
     return m
 
 

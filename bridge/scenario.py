@@ -245,6 +245,14 @@ def _coefficients(doc: dict, file, base: str) -> Coefficients:
         raise ConfigError(file, "plant.overrides", str(exc)) from None
 
 
+# a reference parameter the telemetry could not carry: lengths and coordinates within the
+# position limit, speeds within the velocity limit (TELEMETRY_LIMITS); the path over the
+# whole run is checked as well (`_check_reference`)
+_REFERENCE_BOUNDS = {"speed": (TELEMETRY_LIMITS[3], "m/s"), **{name: (TELEMETRY_LIMITS[0], "m") for name in
+                     ("radius", "size", "amplitude", "wavelength", "center", "start")}}
+REFERENCE_CHECKS = 101  # points of the run at which the reference must be one the telemetry carries
+
+
 def _reference(table: Any, file) -> dict[str, Any]:
     if not isinstance(table, dict) or "kind" not in table:
         raise ConfigError(file, "reference.kind", f"missing value: expected one of {', '.join(map(repr, REFERENCES))}")
@@ -253,12 +261,14 @@ def _reference(table: Any, file) -> dict[str, Any]:
     fields = []
     for p in sig.parameters.values():
         default = p.default
+        limit, unit = _REFERENCE_BOUNDS.get(p.name, (None, ""))
+        bounds = {} if limit is None else {"min": -limit, "max": limit, "unit": unit}
         if isinstance(default, tuple):
-            fields.append(Field(p.name, list, list(default), length=len(default)))
+            fields.append(Field(p.name, list, list(default), length=len(default), **bounds))
         elif default is inspect.Parameter.empty:
-            fields.append(Field(p.name, float))
+            fields.append(Field(p.name, float, **bounds))
         else:
-            fields.append(Field(p.name, float, float(default)))
+            fields.append(Field(p.name, float, float(default), **bounds))
     params = read_table({k: v for k, v in table.items() if k != "kind"}, fields, file, "reference")
     params = {k: tuple(v) if isinstance(v, list) else v for k, v in params.items()}
     try:
@@ -395,7 +405,27 @@ def from_document(doc: dict[str, Any], file: str) -> Scenario:
     )
     _check_sampling(sc, file, "scenario.duration")
     sc.check_settling(file, "scenario.settle_time")
+    _check_reference(sc, file)
     return sc
+
+
+def _check_reference(sc: Scenario, file) -> None:
+    """The reference's position and velocity stay ones the telemetry carries over the whole
+    run (checked at REFERENCE_CHECKS points): else the boat could only be refused as it followed."""
+    from autopilot.reference import reference_from
+    ref = reference_from(sc.reference)
+    l_pos, l_vel = TELEMETRY_LIMITS[0], TELEMETRY_LIMITS[3]
+    n = REFERENCE_CHECKS - 1
+    for i in range(n + 1):
+        x, y, xd, yd = ref(sc.duration * i / n)[:4]
+        if abs(x) <= l_pos and abs(y) <= l_pos and abs(xd) <= l_vel and abs(yd) <= l_vel:
+            continue  # NaN fails too
+        t = sc.duration * i / n
+        for what, value, limit, unit in (("x", x, l_pos, "m"), ("y", y, l_pos, "m"),
+                                         ("its North speed", xd, l_vel, "m/s"), ("its East speed", yd, l_vel, "m/s")):
+            if not abs(value) <= limit:
+                raise ConfigError(file, "reference", f"{what} reaches {value:.4g} {unit} at t = {t:g} s, beyond "
+                                  f"the +-{limit:g} {unit} the telemetry carries; the run is {sc.duration:g} s")
 
 
 def schema() -> list[tuple[str, list[Field]]]:
@@ -452,7 +482,11 @@ def markdown() -> str:
                          f"{f.doc.replace('|', '/')} |")
         lines.append("")
     lines += ["## `[reference]`", "",
-              "`kind` picks the trajectory; the other keys are its parameters (numbers; pairs as `[x, y]`):", "",
+              "`kind` picks the trajectory; the other keys are its parameters (numbers; pairs as `[x, y]`).",
+              f"What the telemetry carries bounds them: `speed` within +-{TELEMETRY_LIMITS[3]:g} m/s; `radius`, `size`,",
+              f"`amplitude`, `wavelength` and each coordinate of `center` and `start` within +-{TELEMETRY_LIMITS[0]:g} m;",
+              f"and the path itself, checked at {REFERENCE_CHECKS} points of the run, keeps |x|, |y| <= {TELEMETRY_LIMITS[0]:g} m",
+              f"and each speed component within +-{TELEMETRY_LIMITS[3]:g} m/s (else the boat following it would be refused).", "",
               "| kind | keys (default) |", "|---|---|"]
     for kind, cls in REFERENCES.items():
         params = []

@@ -47,6 +47,7 @@ import numpy as np
 from bridge.link.endpoints import open_link, resend_after
 from bridge.link.transport import Tap, Tlog, frames_of
 from bridge.process_common import add_link, add_signing_key, add_system_id, go_live, inputs, refuse, seconds
+from bridge.record import write_text_whole, write_whole
 from bridge.stopping import die_with_launcher, finishing, peak_rss_kib, saved
 from bridge.link.wire import mavlink, usec
 from plant_sim.node import PlantNode
@@ -216,7 +217,8 @@ class PlantProcess:
         out.mkdir(parents=True, exist_ok=True)
         self.node.states.save(out / "plant.npz")
         self.node.setpoints.save(out / "plant_setpoints.npz")
-        np.save(out / "latency_ns.npy", np.asarray(self.latency_ns, dtype=np.int64))
+        latency = np.asarray(self.latency_ns, dtype=np.int64)
+        write_whole(out / "latency_ns.npy", lambda fh: np.save(fh, latency))
         info = {"plant": self.node.counts(), "link": self.link.as_dict(),
                 "peak_rss_kib": peak_rss_kib(),
                 "watchdog_trips": self.watchdog_trips, "overruns": self.overruns, "resends": self.resends,
@@ -224,7 +226,7 @@ class PlantProcess:
                 "loop_seconds": self.loop_seconds, "tap": self.tap.as_dict() if self.tap else None,
                 "tlog": self.link.tlog.as_dict() if self.link.tlog else None,
                 "complete": self.complete, "samples_run": len(self.node.states.rows), "samples": self.samples}
-        (out / "plant.json").write_text(json.dumps(info, indent=2))
+        write_text_whole(out / "plant.json", json.dumps(info, indent=2))
 
 
 def parser() -> argparse.ArgumentParser:

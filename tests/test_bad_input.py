@@ -69,12 +69,16 @@ SCENARIO_FILES = [  # (make the file, what the message must say)
      "link.telemetry_timeout"),
     (lambda t: _paper(t, "dt = 0.01", "dt = 1e-9"), ">= 1e-05"),
     (lambda t: _paper(t, "settle_time = 60.0", "settle_time = 200.0"), "scenario.settle_time"),
+    (lambda t: _paper(t, "speed = 0.3", "speed = 1e300"), "reference.speed"),  # before: accepted
+    (lambda t: _paper(t, 'kind = "circle"\nradius = 5.0\nspeed = 0.3', 'kind = "figure_eight"\nsize = 1000.0\n'
+                      'period = 10.0'), "reference: its North speed reaches 628.3 m/s"),  # the path, over the run
 ]
 
 
 @pytest.mark.parametrize("make,said", SCENARIO_FILES,
                          ids=["binary", "latin-1", "100 MB", "directory", "symlink loop", "x = 1e308",
-                              "sensor period 100 s", "dt 1e-9", "settle after the end"])
+                              "sensor period 100 s", "dt 1e-9", "settle after the end", "reference.speed 1e300",
+                              "figure eight at 628 m/s"])
 def test_a_bad_scenario_file_is_one_line_with_exit_2(tmp_path, capsys, make, said):
     path = make(tmp_path)
     out = tmp_path / "out"
@@ -96,6 +100,11 @@ OPTIONS = [  # (options, what the message must say)
     (["--gcs", "127.0.0.1:0"], "1..65535"),
     (["--gcs", "nowhere"], "HOST:PORT"),
     (["--loss", "2"], "loss"),
+    (["--zenoh-connect", "tcp/127.0.0.1:notaport"], "port 'notaport'"),  # before: accepted, exit 0
+    (["--zenoh-listen", "tcp/127.0.0.1:99999"], "0..65535"),  # before: 2 lines with Rust source paths
+    (["--zenoh-listen", "foo"], "PROTOCOL/ADDRESS"),
+    (["--zenoh-connect", "tcp/127.0.0.1:0"], "1..65535"),
+    (["--zenoh-listen", "serial-ish/x"], "unknown protocol"),
 ]
 
 
@@ -167,3 +176,33 @@ def test_the_processes_take_the_files_limits_too(tmp_path, module, options, said
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and said in r.stderr, r.stderr
     assert not (tmp_path / "rec").exists()
+
+
+@pytest.mark.parametrize("args,said", [
+    (["run", "--duration", "abc"], "argument --duration: invalid float value: 'abc'"),
+    (["run", "--vessels", "two"], "argument --vessels: invalid int value: 'two'"),
+    (["run", "--clock", "wall"], "argument --clock: invalid choice: 'wall'"),
+    (["campaign", "c.toml", "--workers", "x"], "argument --workers: invalid int value"),
+    (["nonsense"], "invalid choice: 'nonsense'"),
+])
+def test_a_malformed_argument_is_one_line_with_exit_2(tmp_path, capsys, args, said):
+    """argparse's own errors: before, the whole usage (15 lines) came first."""
+    with pytest.raises(SystemExit) as stop:
+        cli.main([*args, "--out", str(tmp_path / "out")] if args[0] != "nonsense" else args)
+    assert stop.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and said in err and "--help" in err, err
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_bad_zenoh_configuration_is_one_line_without_rust_paths(tmp_path):
+    """A zenoh error as msv-bridge says it: one line naming the file (or the option), none of
+    the Rust source paths zenoh's messages carry."""
+    bad = tmp_path / "zenoh.json5"
+    bad.write_text('{mode: "nonsense"}')
+    for options, said in [(["--zenoh-config", str(bad)], f"{bad}: zenoh: unknown variant `nonsense`"),
+                          (["--listen", "tcp/127.0.0.1:x"], "--listen: 'tcp/127.0.0.1:x': port 'x'")]:
+        r = subprocess.run([sys.executable, "-m", "bridge.telemetry.publisher", *options],
+                           capture_output=True, text=True, timeout=60)
+        assert r.returncode == 2 and r.stderr.count("\n") == 1 and said in r.stderr, r.stderr
+        assert ".rs:" not in r.stderr and "cargo" not in r.stderr, r.stderr

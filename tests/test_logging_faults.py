@@ -13,6 +13,7 @@ import pytest
 from pymavlink import mavutil
 
 from bridge.link.transport import free_udp_ports
+from bridge.record import load
 from bridge.telemetry.logger import TelemetryLog, read_jsonl, read_mcap
 from tests.disks import tmpfs
 from tests.procs import Procs
@@ -72,6 +73,12 @@ def test_msv_hil_on_a_full_disk_ends_cleanly_with_a_clear_error(small_disk):
     if (out / "metrics.json").exists():  # if the disk had room left for it
         assert json.loads((out / "metrics.json").read_text())["complete"] is False
     assert _messages(out / "hil.tlog") > 0
+    for record in (out / "records").iterdir():  # each record whole or absent: no 0-byte plant.npz
+        assert not record.name.endswith(".tmp"), record
+        if record.suffix == ".npz":
+            assert load(record), record  # before: a 0-byte plant.npz and autopilot.npz were left
+        elif record.suffix == ".json":
+            json.loads(record.read_text())
 
 
 def test_removing_the_out_folder_mid_run_is_reported_and_the_run_saved(tmp_path):

@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import re
 from typing import NamedTuple
 
 import zenoh
@@ -35,7 +36,53 @@ def prefix_keys(prefix: str = DEFAULT_PREFIX) -> PrefixKeys:
     return PrefixKeys(prefix, f"{prefix}-raw", f"{prefix}-bridge", f"{prefix}-log")
 
 
-def config(listen: list[str] = (), connect: list[str] = (), file: str | None = None) -> zenoh.Config:
+# zenoh's link protocols; those before the bar take HOST:PORT
+PORT_PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws")
+OTHER_PROTOCOLS = ("unixsock-stream", "unixpipe", "serial", "vsock")
+_RUST_WHERE = re.compile(r"\s+at\s+\S+\.rs:\d+\.?")
+
+
+def zenoh_message(exc: BaseException) -> str:
+    """A zenoh error on one line, without the Rust source paths and wrappers it carries."""
+    text = " ".join(str(exc).split())
+    m = re.search(r'msg: "(.*?)"(, location|\s*})', text)
+    text = m.group(1) if m else text
+    return _RUST_WHERE.sub("", text).strip().rstrip(".") or type(exc).__name__
+
+
+def check_endpoint(option: str, endpoint: str, listen: bool) -> None:
+    """ConfigError naming `option` unless `endpoint` is `<protocol>/<address>[?metadata][#config]`
+    of a zenoh link protocol, with HOST:PORT (port 1..65535; 0 too when listening: any free one)
+    for tcp, udp, tls, quic and ws; then zenoh's own parser must take it."""
+    where = "command line"
+    head = endpoint.split("?", 1)[0].split("#", 1)[0]
+    protocol, slash, address = head.partition("/")
+    if not slash or not protocol or not address:
+        raise ConfigError(where, option, f"{endpoint!r}: expected PROTOCOL/ADDRESS, e.g. tcp/127.0.0.1:7447")
+    if protocol not in PORT_PROTOCOLS + OTHER_PROTOCOLS:
+        raise ConfigError(where, option, f"{endpoint!r}: unknown protocol {protocol!r}; "
+                          f"zenoh's are {', '.join(PORT_PROTOCOLS + OTHER_PROTOCOLS)}")
+    if protocol in PORT_PROTOCOLS:
+        host, colon, port = address.rpartition(":")
+        low = 0 if listen else 1
+        if not colon or not host or host in ("[]",):
+            raise ConfigError(where, option, f"{endpoint!r}: expected {protocol}/HOST:PORT")
+        if not port.isdigit() or not low <= int(port) <= 65535:
+            raise ConfigError(where, option, f"{endpoint!r}: port {port!r} is not a number {low}..65535")
+    try:
+        zenoh.Config().insert_json5(f"{'listen' if listen else 'connect'}/endpoints", json.dumps([endpoint]))
+    except zenoh.ZError as exc:
+        raise ConfigError(where, option, f"{endpoint!r}: {zenoh_message(exc)}") from None
+
+
+def config(listen: list[str] = (), connect: list[str] = (), file: str | None = None,
+           options: tuple[str, str] = ("--listen", "--connect")) -> zenoh.Config:
+    """The session configuration: the file's (or the loopback default) with the endpoints
+    added, each checked first (`check_endpoint`, naming ``options``)."""
+    for endpoint in listen:
+        check_endpoint(options[0], endpoint, listen=True)
+    for endpoint in connect:
+        check_endpoint(options[1], endpoint, listen=False)
     file = file or os.environ.get(CONFIG_ENV)
     try:
         if file:
@@ -47,7 +94,8 @@ def config(listen: list[str] = (), connect: list[str] = (), file: str | None = N
         for section, extra in (("listen", listen), ("connect", connect)):
             _add_endpoints(cfg, section, list(extra), keep=bool(file))
     except zenoh.ZError as exc:
-        raise ConfigError(file or "zenoh configuration", "endpoints" if not file else "zenoh", str(exc)) from None
+        raise ConfigError(file or "zenoh configuration", "endpoints" if not file else "zenoh",
+                          zenoh_message(exc)) from None
     return cfg
 
 
@@ -78,7 +126,9 @@ def open_session(args: argparse.Namespace, cfg: zenoh.Config | None = None) -> z
         return zenoh.open(cfg if cfg is not None else session_config(args))
     except zenoh.ZError as exc:
         raise ConfigError(args.zenoh_config or os.environ.get(CONFIG_ENV) or "zenoh session",
-                          f"listen {args.listen} connect {args.connect}", f"cannot open: {exc}") from None
+                          " ".join([*(f"--listen {e}" for e in args.listen), *(f"--connect {e}" for e in args.connect)])
+                          or "listen/connect endpoints",
+                          f"cannot open the session: {zenoh_message(exc)}") from None
 
 
 def add_options(p: argparse.ArgumentParser) -> None:
