@@ -20,10 +20,11 @@ class Proc:
     """A child process whose stdout and stderr lines are collected by threads, so a test
     can wait for a given line (an event) instead of sleeping."""
 
-    def __init__(self, module: str, *args: str, cwd=None, new_session: bool = False):
+    def __init__(self, module: str, *args: str, cwd=None, new_session: bool = False, stdin: bool = False):
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         self.p = subprocess.Popen([sys.executable, "-m", module, *args], stdout=subprocess.PIPE,
                                   stderr=subprocess.PIPE, text=True, env=env, cwd=cwd,
+                                  stdin=subprocess.PIPE if stdin else None,  # for tests.warm's go
                                   start_new_session=new_session)  # its own group, as a terminal gives
         self.pid = self.p.pid
         self.lines: queue.Queue[tuple[str, str]] = queue.Queue()
@@ -62,6 +63,11 @@ class Proc:
             self.seen.append((name, line))
             ended += line is None
         return [line for name, line in self.seen if name == stream and line is not None]
+
+    def go(self) -> None:
+        """A `tests.warm` process: run its program now."""
+        self.p.stdin.write("go\n")
+        self.p.stdin.flush()
 
     def kill9(self) -> None:
         if self.p.poll() is None:

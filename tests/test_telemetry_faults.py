@@ -2,7 +2,10 @@
 run (bridge, loggers, plant tapping to the bridge, the autopilot's ground-station stream into
 it, as `msv-hil run` starts them). The control loop runs on; a restarted logger picks up; the
 logs that survive hold every sample the bridge published (by sequence number) up to the fault;
-the launcher saves the run. Every wait is for a line a process prints, never a sleep."""
+the launcher saves the run. Every wait is for a line a process prints (or a record a logger
+has written), never a sleep; no bound is on the wall clock, which load stretches (a restarted
+logger's start-up took longer than the rest of the run at a load average of 8-15: it is now
+started ahead and held, `tests.warm`, and run at the kill)."""
 from __future__ import annotations
 
 import json
@@ -26,8 +29,6 @@ from tests.procs import Procs
 from tests.test_telemetry import start_bridge, start_logger, start_vessel, summary_of
 
 DURATIONS = [6.0, pytest.param(60.0, marks=pytest.mark.soak)]
-FLUSH_LOSS_S = 1.0  # a logger killed with SIGKILL keeps all but its last second (docs/telemetry.md)
-SUBSCRIBE_S = 0.5  # a new logger's subscription reaches the bridge within this of its READY
 
 
 def progress_at(fraction: float, n: int) -> int:
@@ -57,16 +58,28 @@ def check_loop_ran_on(plant, rec: Path, n: int, duration: float) -> dict:
 
 
 @contextmanager
-def vessel_logged_by(tmp: Path, duration: float, loggers: tuple[str, ...]):
+def vessel_logged_by(tmp: Path, duration: float, loggers: tuple[str, ...], spares: tuple[str, ...] = ()):
     """A bridge, the named loggers (in tmp/<name>, all subscribed before the vessel starts)
-    and a real-time vessel tapping to the bridge, as `msv-hil run` starts them."""
+    and a real-time vessel tapping to the bridge, as `msv-hil run` starts them; each of
+    `spares` a logger started ahead and held (`tests.warm`: its `go()` runs it)."""
     endpoint = loopback(free_tcp_ports(1)[0])
     with Procs() as procs:
         bridge, tap_port = start_bridge(procs, endpoint, len(loggers))
         logs = {name: start_logger(procs, endpoint, tmp / name, name) for name in loggers}
+        held = {name: procs.start("tests.warm", "bridge.telemetry.logger", "--connect", endpoint,
+                                  "--out", str(tmp / name), "--name", name, stdin=True) for name in spares}
+        for spare in held.values():
+            spare.wait_for("WARM")
         bridge.wait_for(f"LOGGERS {len(loggers)}")
         ap, plant = start_vessel(procs, tmp / "rec", tap_port, "realtime", duration, gcs=True)
-        yield SimpleNamespace(procs=procs, endpoint=endpoint, bridge=bridge, logs=logs, ap=ap, plant=plant)
+        yield SimpleNamespace(procs=procs, endpoint=endpoint, bridge=bridge, logs=logs, spares=held, ap=ap,
+                              plant=plant)
+
+
+def written(out: Path, key: str) -> list[int]:
+    """The sequence numbers of `key` a logger has written to out/telemetry.jsonl so far."""
+    path = out / "telemetry.jsonl"
+    return seqs(read_jsonl(path), key) if path.exists() else []
 
 
 def run_to_the_end(v, duration: float) -> float:
@@ -115,12 +128,16 @@ def test_bridge_killed_the_loop_runs_on_and_the_logger_holds_all_it_published(tm
 # -- a logger killed and restarted, another kept ---------------------------------------------------
 def logger_killed_run(tmp: Path, duration: float) -> dict:
     n = load("paper").with_duration(duration).samples
-    with vessel_logged_by(tmp, duration, ("kept", "killed")) as v:
+    with vessel_logged_by(tmp, duration, ("kept", "killed"), spares=("restarted",)) as v:
         v.plant.wait_for(f"PROGRESS {progress_at(1 / 4, n)} ", timeout=duration + 30)
-        t_kill = time.time()
+        while not (on_disk := written(tmp / "killed", "msv/1/state")):  # it has written samples (read until so)
+            assert v.plant.p.poll() is None, "the run ended before the logger to be killed wrote a sample"
+            time.sleep(0.02)  # between two reads of the file, not a wait for an outcome
         v.logs["killed"].kill9()
-        restarted = start_logger(v.procs, v.endpoint, tmp / "restarted", "restarted")
-        t_ready = time.time()
+        flushed = on_disk[-1]  # on disk before the kill: a kill -9 must not lose it
+        restarted = v.spares["restarted"]
+        restarted.go()  # a new logger, a new zenoh session, after the kill
+        restarted.wait_for("READY")
         run_to_the_end(v, duration)
         v.bridge.stop()
         final = summary_of(v.bridge)
@@ -131,8 +148,7 @@ def logger_killed_run(tmp: Path, duration: float) -> dict:
             summaries[name] = summary_of(log)
     loop = check_loop_ran_on(v.plant, tmp / "rec", n, duration)
     records = {name: read_jsonl(tmp / name / "telemetry.jsonl") for name in ("kept", "killed", "restarted")}
-    return {"n": n, "t_kill": t_kill, "t_ready": t_ready, "final": final, "summaries": summaries,
-            "records": records, "loop": loop}
+    return {"n": n, "flushed": flushed, "final": final, "summaries": summaries, "records": records, "loop": loop}
 
 
 def hole(run: dict, key: str) -> list[int]:
@@ -151,16 +167,16 @@ def test_logger_killed_a_restarted_one_picks_up_and_a_kept_one_misses_nothing(tm
         assert (k["samples"], k["first_seq"], k["last_seq"], k["gaps"], k["missing"]) \
             == (published, 0, published - 1, 0, 0), (key, k)
     restarted = seqs(run["records"]["restarted"], "msv/1/state")
-    assert restarted == list(range(restarted[0], n)) and restarted[0] < n - 100  # picked up, mid-run, no gaps
+    assert restarted and restarted == list(range(restarted[0], n))  # picked up, mid-run, no gaps to the end
     assert run["summaries"]["restarted"]["gaps"] == 0
-    t_wall = {(r["key"], r["sample"]["seq"]): r["sample"]["t_wall"] for r in run["records"]["kept"]
-              if r["key"].startswith("msv/") and not r["key"].endswith("/manifest")}
-    for key in final["published"]:  # the two hold all but one stretch: while no logger ran
+    killed = seqs(run["records"]["killed"], "msv/1/state")
+    assert killed == list(range(len(killed))) and killed[-1] >= run["flushed"]  # what it had written stays
+    for key in final["published"]:  # the two hold all but one stretch: after the kill, before the restart
         missing = hole(run, key)
         if missing:
             assert missing == list(range(missing[0], missing[-1] + 1)), (key, missing)
-        for seq in missing:
-            assert run["t_kill"] - FLUSH_LOSS_S < t_wall[key, seq] < run["t_ready"] + SUBSCRIBE_S, (key, seq)
+            held = seqs(run["records"]["restarted"], key)
+            assert not held or missing[-1] < held[0], (key, missing, held[:3])
     assert hole(run, "msv/1/state")  # there was a stretch with no logger (the check above did check something)
 
 
