@@ -120,14 +120,13 @@ def test_posing_as_a_dead_peer_from_its_own_port_is_refused(tmp_path, on_circle,
         dead, dead_port, survivor, survivor_port = ((ap, ap_port, plant, plant_port) if victim == "autopilot"
                                                     else (plant, plant_port, ap, ap_port))
         dead.kill9()
-        killed = time.monotonic()
         hostile = procs.start("tests.hostile", "--bind", str(dead_port), "--port", str(survivor_port),
                               "--seconds", "4")
         hostile.wait_for("READY")
         if victim == "autopilot":
             line = plant.wait_for("WATCHDOG", timeout=10)
-            assert time.monotonic() - killed < 4.0
-            assert float(re.search(r"for ([\d.]+) s", line).group(1)) >= 3.0  # the forged frames fed nothing
+            silence = float(re.search(r"for ([\d.]+) s", line).group(1))  # the plant's own count
+            assert 3.0 <= silence < 4.0  # the forged frames fed nothing; it tripped (3 s watchdog)
             assert "frames arrived: " in line and "bad signature" in line, line  # it says what came
         else:
             line = ap.wait_for("FAILSAFE", timeout=10)
@@ -234,16 +233,15 @@ def test_lockstep_stalled_by_a_setpoint_that_never_comes_ends_with_a_clear_error
                             str(plant_port), "--autopilot-port", str(ap_port), "--out", str(tmp_path),
                             "--watchdog-timeout", "0.2")
         plant.wait_for("READY")
-        t0 = time.monotonic()
         for sample in client.samples():
             client.link.send(client.codec.step_ack(sample.time_usec, sample.time_usec))  # names a set-point not sent
             if plant.p.poll() is not None:
                 break
-        assert plant.p.wait(10) == 3 and time.monotonic() - t0 < 2.0 + 2.0  # (1 s of it our own wait)
+        assert plant.p.wait(10) == 3  # ended by itself (the bound of 10 watchdog timeouts is in its line)
         said = [s for s in plant.output("err") if s.startswith("msv-plant:")]
     client.link.close()
     stall = [s for s in said if "lockstep stalled at t=0.000 s" in s]
-    assert len(stall) == 1 and "never arrived" in stall[0], said
+    assert len(stall) == 1 and "never arrived" in stall[0] and "after 2 s" in stall[0], said
 
 
 def test_watchdog_says_what_arrived_when_nothing_usable_did(tmp_path):

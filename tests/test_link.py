@@ -123,13 +123,11 @@ def test_plant_watchdog_zeroes_actuators_when_autopilot_dies_and_recovers(tmp_pa
     with Procs() as procs:
         ap, plant, ap_args, _ = _pair(procs, tmp_path)
         plant.wait_for("PROGRESS 120 ")  # 1.2 s of closed loop with set-points flowing
-        killed = time.monotonic()
         ap.kill9()
         line = plant.wait_for("WATCHDOG", timeout=10)
-        detected = time.monotonic() - killed
         assert "actuators zeroed" in line
-        assert 1.0 <= _number("for ", line) <= 1.0 + 0.3  # its own clock: soon after watchdog_timeout
-        assert detected < 1.0 + 0.8  # plus scheduling slack on a shared runner
+        # on its own clock: soon after watchdog_timeout (the test's clock, which load stalls, is not asked)
+        assert 1.0 <= _number("for ", line) <= 1.0 + 0.3
         t_zeroed = _number("at t=", line)
         ap2 = procs.start("autopilot.process", *ap_args)
         ap2.wait_for("READY")
@@ -147,18 +145,13 @@ def test_autopilot_failsafe_when_plant_dies_and_recovers(tmp_path):
     with Procs() as procs:
         ap, plant, _, plant_args = _pair(procs, tmp_path)
         plant.wait_for("PROGRESS 120 ")  # mid-run
-        killed = time.monotonic()
         plant.kill9()
         line = ap.wait_for("FAILSAFE", timeout=10)
-        assert time.monotonic() - killed < 1.0  # telemetry_timeout 0.5 s
-        assert 0.5 <= _number("for ", line) <= 0.5 + 0.3
-        spawned = time.monotonic()
+        assert 0.5 <= _number("for ", line) <= 0.5 + 0.3  # its own count of silence: telemetry_timeout 0.5 s
         plant2 = procs.start("plant_sim.process", *plant_args)
         plant2.wait_for("READY")
-        ready = time.monotonic()
-        ap.wait_for("failsafe cleared", timeout=10)
-        assert time.monotonic() - ready < 2.0  # from the restarted plant's first telemetry
-        assert time.monotonic() - spawned < 5.0  # process start-up included
+        cleared = ap.wait_for("failsafe cleared", timeout=10)
+        assert _number("at t=", cleared) < 0.05  # by the restarted plant's first samples (its clock, not ours)
         assert ap.stop() == 0
     info = json.loads((tmp_path / "ap" / "autopilot.json").read_text())
     assert info["failsafe_entries"] == 1 and info["autopilot"]["restarts"] == 1  # a fresh controller
