@@ -38,18 +38,24 @@ CHEAP = [p for p in sorted((ROOT / "docs").glob("*.md")) if _shell_blocks(p)]
 @pytest.mark.parametrize("page", CHEAP, ids=[p.name for p in CHEAP])
 def test_cheap_doc_commands_run(page, tmp_path):
     """Every `msv-hil` command in a ```sh block of docs/ runs as written (with --duration
-    and --settle-time shortened and --out in a temporary directory); other commands are left
-    to the reader."""
+    and --settle-time shortened to 3 s and 1 s, a `run` without its comparison run unless the
+    page asks for one: the README's main job flies that; --out in a temporary directory);
+    other commands are left to the reader."""
     for cmd in _shell_blocks(page):
         if not cmd.startswith("msv-hil ") or " bench" in cmd:
             continue
         args = shlex.split(cmd)[1:]
         if "--out" in args:
             args[args.index("--out") + 1] = str(tmp_path / "out")
-        if args[0] in ("run", "compare") and "--duration" not in args:
-            args += ["--duration", "3"]
-        if args[0] in ("run", "compare") and "--settle-time" not in args:
-            args += ["--settle-time", "1"]  # a shortened run still has samples after settling
+        for option, short in (("--duration", "3"), ("--settle-time", "1")):  # a shortened run still settles
+            if args[0] in ("run", "compare"):
+                if option in args:
+                    i = args.index(option) + 1
+                    args[i] = str(min(float(args[i]), float(short)))
+                else:
+                    args += [option, short]
+        if args[0] == "run" and "--compare" not in args:
+            args += ["--compare", "none"]
         if args[0] in ("run", "compare") and "inprocess" not in args and "--gcs" not in args:
             args += ["--no-gcs"]  # no test vessel in a ground station the developer has open
         r = subprocess.run([sys.executable, "-m", "bridge.cli", *args], capture_output=True, text=True, timeout=300)

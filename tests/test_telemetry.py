@@ -219,7 +219,9 @@ def test_logger_killed_with_sigkill_keeps_all_but_the_last_second(tmp_path):
 # -- a stalled subscriber --------------------------------------------------------------------
 def test_stalled_subscriber_does_not_slow_the_lockstep_loop():
     from bridge.benchmarks.zenoh import lockstep_with_stalled_subscriber
-    r = lockstep_with_stalled_subscriber(duration=40.0, repeats=3)
+    # 15 s runs, two of each (the benchmark's 40 s x 3 took 87 s of the suite under load; the
+    # stalled subscriber's take is its queue, some 20-70 samples, whatever the length)
+    r = lockstep_with_stalled_subscriber(duration=15.0, repeats=2)
     assert r["ratio_stalled_to_without"] > 0.5, r["steps_per_s"]  # medians, on a machine shared with other work
     for run in r["runs"]["with_stalled"]:
         assert run["tap"]["errors"] == {} and run["bridge_dropped"] == 0, run
