@@ -416,7 +416,8 @@ def parser() -> argparse.ArgumentParser:
     k.add_argument("--out", required=True, help="output directory")
     k.add_argument("--workers", type=int, default=2, help="worker processes of the local Dask cluster")
     k.add_argument("--scheduler", metavar="ADDRESS", help="a running Dask scheduler (tcp://HOST:PORT) instead")
-    k.add_argument("--resume", action="store_true", help="continue the campaign in --out, skipping finished chunks")
+    k.add_argument("--resume", action="store_true",
+                   help="continue the campaign in --out: chunk files that verify are kept, the others run (again)")
     k.set_defaults(func=cmd_campaign)
     b = sub.add_parser("bench", help="run every benchmark beside its floor")
     b.add_argument("--out", required=True)

@@ -23,16 +23,21 @@ EXIT_STATUS = [
     "| 1 | the run failed: a process ended or was stopped (SIGSTOP) before its plant was done, or a record, "
     "`.tlog` or telemetry write failed (the run itself then completed and is saved) | its records could "
     "not be written | the same |",
-    "| 2 | bad input: scenario file, option or output path (one line naming the file, key or option and "
+    "| 2 | bad input: scenario file, option (a malformed one too: argparse's error, in one line), zenoh "
+    "endpoint or output path (one line naming the file, key or option and "
     "what is accepted); nothing ran and nothing is left behind | bad input | bad input |",
     "| 128 + N | ended by signal N: 130 SIGINT (Ctrl-C), 143 SIGTERM, 129 SIGHUP; every process it "
-    "started is stopped | stopped by signal N before the last sample (`plant.json`: `\"complete\": false`) "
+    "started is stopped; during start-up, before it starts any (its imports take about a second), one line "
+    "`msv-hil: interrupted by SIGINT while starting; nothing was started` "
+    "| stopped by signal N before the last sample (`plant.json`: `\"complete\": false`) "
     "| msv-autopilot and the fault proxy: SIGINT (130) or SIGHUP (129); msv-bridge and msv-log end "
     "with 0 on any of SIGTERM, SIGINT, SIGHUP |",
     "",
     "A run that did not complete (status 1 or 128 + N) leaves `metrics.json` holding only "
     "`\"complete\": false` and the `reason` (the same line as on stderr), and no figures or time series; "
-    "a completed one says `\"complete\": true`. docs/reliability.md says what each fault does.",
+    "a completed one says `\"complete\": true`. Records, `metrics.json` and `timeseries.csv` are written "
+    "to a temporary name and renamed: whole or not at all (a full disk leaves no 0-byte `plant.npz`). "
+    "docs/reliability.md says what each fault does.",
 ]  # argparse wraps to $COLUMNS: fixed, so that the page does not depend on the terminal
 
 

@@ -90,7 +90,8 @@ def verify_chunk(path: Path, expected: dict) -> str | None:
     except FileNotFoundError:
         return "missing"
     except (OSError, ValueError, pa.ArrowException) as exc:
-        return f"unreadable ({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})"
+        text = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        return f"unreadable ({text.split(chr(39) + ': ', 1)[-1]})"  # without pyarrow's "... source 'PATH': "
     raw = (table.schema.metadata or {}).get(PROOF_KEY)
     try:
         got = json.loads(raw) if raw is not None else None
