@@ -95,6 +95,7 @@ class Scenario:
             sc = dataclasses.replace(sc, settle_time=check_value(_field("settle_time"), settle_time, source,
                                                                  "--settle-time"))
         _check_sampling(sc, source, "--duration")
+        _check_reference(sc, source, "--duration")
         return sc
 
     def check_settling(self, source: str, key: str) -> None:
@@ -409,7 +410,7 @@ def from_document(doc: dict[str, Any], file: str) -> Scenario:
     return sc
 
 
-def _check_reference(sc: Scenario, file) -> None:
+def _check_reference(sc: Scenario, file, key: str = "reference") -> None:
     """The reference's position and velocity stay ones the telemetry carries over the whole
     run (checked at REFERENCE_CHECKS points): else the boat could only be refused as it followed."""
     from autopilot.reference import reference_from
@@ -422,10 +423,10 @@ def _check_reference(sc: Scenario, file) -> None:
             continue  # NaN fails too
         t = sc.duration * i / n
         for what, value, limit, unit in (("x", x, l_pos, "m"), ("y", y, l_pos, "m"),
-                                         ("its North speed", xd, l_vel, "m/s"), ("its East speed", yd, l_vel, "m/s")):
+                                         ("North speed", xd, l_vel, "m/s"), ("East speed", yd, l_vel, "m/s")):
             if not abs(value) <= limit:
-                raise ConfigError(file, "reference", f"{what} reaches {value:.4g} {unit} at t = {t:g} s, beyond "
-                                  f"the +-{limit:g} {unit} the telemetry carries; the run is {sc.duration:g} s")
+                raise ConfigError(file, key, f"the reference's {what} reaches {value:.4g} {unit} at t = {t:g} s, "
+                                  f"beyond the +-{limit:g} {unit} the telemetry carries; the run is {sc.duration:g} s")
 
 
 def schema() -> list[tuple[str, list[Field]]]:

@@ -71,7 +71,7 @@ SCENARIO_FILES = [  # (make the file, what the message must say)
     (lambda t: _paper(t, "settle_time = 60.0", "settle_time = 200.0"), "scenario.settle_time"),
     (lambda t: _paper(t, "speed = 0.3", "speed = 1e300"), "reference.speed"),  # before: accepted
     (lambda t: _paper(t, 'kind = "circle"\nradius = 5.0\nspeed = 0.3', 'kind = "figure_eight"\nsize = 1000.0\n'
-                      'period = 10.0'), "reference: its North speed reaches 628.3 m/s"),  # the path, over the run
+                      'period = 10.0'), "reference: the reference's North speed reaches 628.3 m/s"),  # the path, over the run
 ]
 
 
@@ -117,6 +117,15 @@ def test_a_bad_option_is_one_line_with_exit_2_and_nothing_started(tmp_path, caps
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and options[0] in err and said in err, err
     assert not out.exists()
+
+
+def test_a_duration_the_reference_cannot_be_flown_for_is_refused(tmp_path, capsys):
+    path = _paper(tmp_path, 'kind = "circle"\nradius = 5.0\nspeed = 0.3\ncenter = [5.0, 0.0]',
+                  'kind = "straight_line"\nspeed = 0.3')
+    assert cli.main(["run", str(path), "--duration", "400000", "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err  # 0.3 m/s for 400,000 s: 120 km, beyond the telemetry's 100 km
+    assert err.count("\n") == 1 and "--duration: the reference's x reaches" in err, err
+    assert not (tmp_path / "out").exists()
 
 
 def test_compare_takes_the_same_limits(tmp_path, capsys):

@@ -36,7 +36,7 @@ def prefix_keys(prefix: str = DEFAULT_PREFIX) -> PrefixKeys:
     return PrefixKeys(prefix, f"{prefix}-raw", f"{prefix}-bridge", f"{prefix}-log")
 
 
-# zenoh's link protocols; those before the bar take HOST:PORT
+# zenoh's link protocols: the first take HOST:PORT, the others a path or a device
 PORT_PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws")
 OTHER_PROTOCOLS = ("unixsock-stream", "unixpipe", "serial", "vsock")
 _RUST_WHERE = re.compile(r"\s+at\s+\S+\.rs:\d+\.?")
