@@ -3,6 +3,7 @@ naming the file, key or option and what is accepted, exit status 2, no traceback
 left behind, nothing started. (Each key of the schema is in tests/test_scenario.py.)"""
 from __future__ import annotations
 
+import socket
 import subprocess
 import sys
 import time
@@ -215,3 +216,14 @@ def test_a_bad_zenoh_configuration_is_one_line_without_rust_paths(tmp_path):
                            capture_output=True, text=True, timeout=60)
         assert r.returncode == 2 and r.stderr.count("\n") == 1 and said in r.stderr, r.stderr
         assert ".rs:" not in r.stderr and "cargo" not in r.stderr, r.stderr
+
+
+def test_a_zenoh_listen_port_in_use_is_one_line_before_anything_starts(tmp_path, capsys):
+    """Before: msv-bridge's line with Rust paths and the launcher's `exited before it was ready`."""
+    out = tmp_path / "out"
+    with socket.create_server(("127.0.0.1", 0)) as busy:
+        endpoint = f"tcp/127.0.0.1:{busy.getsockname()[1]}"
+        assert cli.main(["run", "paper", "--no-gcs", "--zenoh-listen", endpoint, "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "--zenoh-listen" in err and "Address already in use" in err, err
+    assert not out.exists()

@@ -13,6 +13,7 @@ import argparse
 import json
 import os
 import re
+import socket
 from typing import NamedTuple
 
 import zenoh
@@ -73,6 +74,24 @@ def check_endpoint(option: str, endpoint: str, listen: bool) -> None:
         zenoh.Config().insert_json5(f"{'listen' if listen else 'connect'}/endpoints", json.dumps([endpoint]))
     except zenoh.ZError as exc:
         raise ConfigError(where, option, f"{endpoint!r}: {zenoh_message(exc)}") from None
+    if listen and protocol in ("tcp", "udp") and int(port) != 0:
+        why = _cannot_bind(protocol, host.strip("[]"), int(port))
+        if why:
+            raise ConfigError(where, option, f"{endpoint!r}: cannot listen there: {why}")
+
+
+def _cannot_bind(protocol: str, host: str, port: int) -> str | None:
+    """Why zenoh could not bind HOST:PORT (in use, not an address of this machine), tried as
+    it will (SO_REUSEADDR) and let go at once; None if it can."""
+    kind = socket.SOCK_STREAM if protocol == "tcp" else socket.SOCK_DGRAM
+    try:
+        family, _, _, _, address = socket.getaddrinfo(host, port, type=kind)[0]
+        with socket.socket(family, kind) as probe:
+            probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            probe.bind(address)
+    except OSError as exc:
+        return exc.strerror or str(exc)
+    return None
 
 
 def config(listen: list[str] = (), connect: list[str] = (), file: str | None = None,
