@@ -223,6 +223,7 @@ def _loaded(pid: int, library: str, timeout: float = 60.0) -> None:
                     return
         except FileNotFoundError:
             raise AssertionError(f"pid {pid} ended before it loaded {library}") from None
+        time.sleep(0.002)  # between two reads of /proc, not a wait for an outcome
     raise TimeoutError(f"pid {pid} did not load {library} in {timeout} s")
 
 
