@@ -115,13 +115,20 @@ def _complete(out, runs=8, controllers=("los-pid", "paper")):
     return rows
 
 
-def test_campaign_on_a_dask_scheduler_with_two_workers(cluster, tmp_path):
-    address, workers, procs = cluster
-    path = _write(tmp_path, SMALL.format(duration=2.0))
-    out = tmp_path / "out"
-    camp = procs.start("bridge.cli", "campaign", str(path), "--out", str(out), "--scheduler", address)
+@pytest.fixture(scope="module")
+def finished(cluster, tmp_path_factory):
+    """One small campaign run through the scheduler (its file, its out directory and its rows):
+    the two-worker test looks at it, the resume tests damage copies of it."""
+    address, _, procs = cluster
+    d = tmp_path_factory.mktemp("finished")
+    path = _write(d, SMALL.format(duration=2.0))
+    camp = procs.start("bridge.cli", "campaign", str(path), "--out", str(d / "out"), "--scheduler", address)
     assert camp.p.wait(timeout=300) == 0, camp.output()
-    rows = _complete(out)
+    return path, d / "out", _complete(d / "out")
+
+
+def test_campaign_on_a_dask_scheduler_with_two_workers(finished):
+    _, out, rows = finished
     assert len(list((out / "chunks").glob("*.parquet"))) == 8
     assert len(set(rows["in.plant.overrides.m"])) == 8  # every draw differs
     assert (out / "figures" / "rms_cdf.png").stat().st_size > 0
@@ -185,19 +192,6 @@ def test_a_killed_worker_loses_no_chunk(cluster, tmp_path):
     _complete(out)
 
 
-# -- --resume verifies what it resumes ----------------------------------------------------------
-@pytest.fixture(scope="module")
-def finished(cluster, tmp_path_factory):
-    """One finished small campaign (its file, its out directory and its rows), for the resume
-    tests to damage copies of."""
-    address, _, procs = cluster
-    d = tmp_path_factory.mktemp("finished")
-    path = _write(d, SMALL.format(duration=2.0))
-    camp = procs.start("bridge.cli", "campaign", str(path), "--out", str(d / "out"), "--scheduler", address)
-    assert camp.p.wait(timeout=300) == 0, camp.output()
-    return path, d / "out", _complete(d / "out")
-
-
 def _truncate(chunks):
     p = chunks / "paper-0000002.parquet"
     p.write_bytes(p.read_bytes()[: p.stat().st_size // 2])
@@ -217,23 +211,28 @@ def _flip(chunks):  # one byte of a data page changed: the file still parses, it
     return ["los-pid-0000000.parquet"]
 
 
-@pytest.mark.parametrize("damage", [_truncate, _swap, _flip], ids=["truncated", "another-chunks-file", "bit-flip"])
-def test_resume_reruns_a_chunk_file_that_does_not_verify(cluster, finished, tmp_path, damage):
+def test_resume_reruns_each_chunk_file_that_does_not_verify(cluster, finished, tmp_path):
+    """Three chunk files damaged three ways, one resume: before, a truncated file was kept and
+    the resume died with a pyarrow traceback; a valid file under another chunk's name gave exit
+    0 and a table with duplicated and missing rows; a flipped byte went unnoticed."""
     address, _, procs = cluster
     path, done, rows = finished
     out = tmp_path / "out"
-    shutil.copytree(done, out)
+    shutil.copytree(done, out, ignore=shutil.ignore_patterns("worst"))
     (out / "runs.parquet").unlink()
-    names = damage(out / "chunks")
-    kept = {p.name: p.stat().st_ino for p in (out / "chunks").glob("*.parquet") if p.name not in names}
+    damaged = {name: why for damage, why in ((_truncate, "unreadable"), (_swap, "holds chunk 'los-pid-0000004'"),
+                                             (_flip, "unreadable")) for name in damage(out / "chunks")}
+    kept = {p.name: p.stat().st_ino for p in (out / "chunks").glob("*.parquet") if p.name not in damaged}
     again = procs.start("bridge.cli", "campaign", str(path), "--out", str(out), "--scheduler", address, "--resume")
     assert again.p.wait(timeout=300) == 0, again.output()
     said = [line for line in again.output() if line.startswith("msv-hil:")]
-    assert len(said) == 1 and "1 of 8 chunk files do not verify" in said[0] and names[0] in said[0], said
-    assert (out / "chunks" / (names[0] + ".rejected")).exists()  # set aside, not deleted
-    assert {p.name: p.stat().st_ino for p in (out / "chunks").glob("*.parquet") if p.name not in names} == kept
+    assert len(said) == 1 and "3 of 8 chunk files do not verify" in said[0], said
+    for name, why in damaged.items():
+        assert f"{name} {why}" in said[0], (name, said)
+        assert (out / "chunks" / (name + ".rejected")).exists()  # set aside, not deleted
+    assert {p.name: p.stat().st_ino for p in (out / "chunks").glob("*.parquet") if p.name not in damaged} == kept
     timing = ("wall_time_s", "steps_per_s")  # the chunk's own wall clock
-    again_rows = _complete(out)
+    again_rows = _complete(out)  # each run once
     assert {k: v for k, v in again_rows.items() if k not in timing} == {k: v for k, v in rows.items() if k not in timing}
 
 
