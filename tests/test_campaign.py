@@ -236,6 +236,23 @@ def test_resume_reruns_each_chunk_file_that_does_not_verify(cluster, finished, t
     assert {k: v for k, v in again_rows.items() if k not in timing} == {k: v for k, v in rows.items() if k not in timing}
 
 
+def test_verify_chunk_says_why(tmp_path):
+    """The checks the damaged files above do not reach: no proof, another campaign's proof,
+    the right proof over other runs or another controller's."""
+    from bridge.campaign.runner import verify_chunk, write_rows
+    want = {"campaign": "c0ffee", "name": "small", "chunk": "paper-0000002", "controller": "paper", "runs": [2, 4]}
+    rows = {"run": [2, 3], "controller": ["paper", "paper"], "x": [1.0, 2.0]}
+    cases = [(rows, want, None), (rows, None, "carries no proof"),
+             (rows, {**want, "campaign": "beef"}, "holds campaign 'beef', not 'c0ffee'"),
+             ({**rows, "run": [2, 2]}, want, "does not hold exactly runs 2..3"),
+             ({**rows, "controller": ["paper", "periodic"]}, want, "does not hold paper runs only")]
+    for i, (table, proof, said) in enumerate(cases):
+        path = tmp_path / f"{i}.parquet"
+        write_rows(table, path, proof)
+        why = verify_chunk(path, want)
+        assert why == said if said is None else said in why, (i, why)
+
+
 def test_final_table_must_hold_exactly_the_campaigns_runs(tmp_path):
     from bridge.campaign import runner
     from bridge.launch import LaunchError
