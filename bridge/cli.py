@@ -15,11 +15,17 @@ and why, and no figures.
 """
 from __future__ import annotations
 
+import os
+import sys
+
+if __name__ == "__main__" or os.path.basename(sys.argv[0]) == "msv-hil":  # run as the command
+    from bridge.stopping import quiet_start_up
+    quiet_start_up("msv-hil")  # the imports below take a second: Ctrl-C in it gives one line
+
 import argparse
 import dataclasses
 import json
 import shutil
-import sys
 import threading
 from pathlib import Path
 
@@ -33,7 +39,7 @@ from bridge.link.transport import LOOPBACK
 from bridge.progress import Progress
 from bridge.results import RunResult, cell, write_csv, write_metrics
 from bridge.stopping import interrupt_on_signals, restore
-from bridge.telemetry.session import DEFAULT_PREFIX, concrete_key
+from bridge.telemetry.session import DEFAULT_PREFIX, concrete_key, config
 
 COMPARISON = "no-sat-comp"
 TABLE_KEYS = ("rms_position_error_m", "max_position_error_m", "final_position_error_m", "rms_heading_error_rad",
@@ -246,6 +252,7 @@ def telemetry_options(args):
         raise ConfigError("command line", "--transport inprocess", "has no telemetry: use --transport mavlink")
     if not 0 <= args.view_port <= 65535:
         raise ConfigError("command line", "--view-port", f"{args.view_port}: must be 0..65535")
+    config(args.zenoh_listen, args.zenoh_connect, options=("--zenoh-listen", "--zenoh-connect"))  # checks each
     return Telemetry(tuple(args.zenoh_listen), tuple(args.zenoh_connect), args.key_prefix, args.view, args.view_port,
                      args.ros2)
 
@@ -357,8 +364,16 @@ def cmd_bench(args) -> int:
     return suite.main(Path(args.out), quick=args.quick)
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """A usage error is one line naming the argument (and where the usage is), exit 2: not the
+    whole usage first. Its sub-command parsers are of this class too."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: {message}; see {self.prog} --help\n")
+
+
 def parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="msv-hil", description=__doc__.split("\n")[0])
+    p = OneLineParser(prog="msv-hil", description=__doc__.split("\n")[0])
     sub = p.add_subparsers(dest="command", required=True)
 
     def common(sp, scenario_default):
@@ -426,7 +441,8 @@ def parser() -> argparse.ArgumentParser:
     k.add_argument("--out", required=True, help="output directory")
     k.add_argument("--workers", type=int, default=2, help="worker processes of the local Dask cluster")
     k.add_argument("--scheduler", metavar="ADDRESS", help="a running Dask scheduler (tcp://HOST:PORT) instead")
-    k.add_argument("--resume", action="store_true", help="continue the campaign in --out, skipping finished chunks")
+    k.add_argument("--resume", action="store_true",
+                   help="continue the campaign in --out: chunk files that verify are kept, the others run (again)")
     k.set_defaults(func=cmd_campaign)
     b = sub.add_parser("bench", help="run every benchmark beside its floor")
     b.add_argument("--out", required=True)

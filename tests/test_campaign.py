@@ -5,11 +5,14 @@ from __future__ import annotations
 
 import json
 import re
+import resource
+import shutil
 import subprocess
 import sys
 
 import numpy as np
 import psutil
+import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
@@ -116,13 +119,20 @@ def _complete(out, runs=8, controllers=("los-pid", "paper")):
     return rows
 
 
-def test_campaign_on_a_dask_scheduler_with_two_workers(cluster, tmp_path):
-    address, workers, procs = cluster
-    path = _write(tmp_path, SMALL.format(duration=2.0))
-    out = tmp_path / "out"
-    camp = procs.start("bridge.cli", "campaign", str(path), "--out", str(out), "--scheduler", address)
+@pytest.fixture(scope="module")
+def finished(cluster, tmp_path_factory):
+    """One small campaign run through the scheduler (its file, its out directory and its rows):
+    the two-worker test looks at it, the resume tests damage copies of it."""
+    address, _, procs = cluster
+    d = tmp_path_factory.mktemp("finished")
+    path = _write(d, SMALL.format(duration=2.0))
+    camp = procs.start("bridge.cli", "campaign", str(path), "--out", str(d / "out"), "--scheduler", address)
     assert camp.p.wait(timeout=300) == 0, camp.output()
-    rows = _complete(out)
+    return path, d / "out", _complete(d / "out")
+
+
+def test_campaign_on_a_dask_scheduler_with_two_workers(finished):
+    _, out, rows = finished
     assert len(list((out / "chunks").glob("*.parquet"))) == 8
     assert len(set(rows["in.plant.overrides.m"])) == 8  # every draw differs
     assert (out / "figures" / "rms_cdf.png").stat().st_size > 0
@@ -184,3 +194,118 @@ def test_a_killed_worker_loses_no_chunk(cluster, tmp_path):
     workers[0].kill9()  # its running chunk is rerun on the other worker
     assert camp.p.wait(timeout=300) == 0, camp.output()
     _complete(out)
+
+
+def _truncate(chunks):
+    p = chunks / "paper-0000002.parquet"
+    p.write_bytes(p.read_bytes()[: p.stat().st_size // 2])
+    return ["paper-0000002.parquet"]
+
+
+def _swap(chunks):  # a whole, valid Parquet file, of the same campaign, under another chunk's name
+    shutil.copyfile(chunks / "los-pid-0000004.parquet", chunks / "paper-0000004.parquet")
+    return ["paper-0000004.parquet"]
+
+
+def _flip(chunks):  # one byte of a data page changed: the file still parses, its page checksum fails
+    p = chunks / "los-pid-0000000.parquet"
+    data = bytearray(p.read_bytes())
+    data[len(data) // 3] ^= 0x10
+    p.write_bytes(bytes(data))
+    return ["los-pid-0000000.parquet"]
+
+
+def test_resume_reruns_each_chunk_file_that_does_not_verify(cluster, finished, tmp_path):
+    """Three chunk files damaged three ways, one resume: before, a truncated file was kept and
+    the resume died with a pyarrow traceback; a valid file under another chunk's name gave exit
+    0 and a table with duplicated and missing rows; a flipped byte went unnoticed."""
+    address, _, procs = cluster
+    path, done, rows = finished
+    out = tmp_path / "out"
+    shutil.copytree(done, out, ignore=shutil.ignore_patterns("worst"))
+    (out / "runs.parquet").unlink()
+    damaged = {name: why for damage, why in ((_truncate, "unreadable"), (_swap, "holds chunk 'los-pid-0000004'"),
+                                             (_flip, "unreadable")) for name in damage(out / "chunks")}
+    kept = {p.name: p.stat().st_ino for p in (out / "chunks").glob("*.parquet") if p.name not in damaged}
+    again = procs.start("bridge.cli", "campaign", str(path), "--out", str(out), "--scheduler", address, "--resume")
+    assert again.p.wait(timeout=300) == 0, again.output()
+    said = [line for line in again.output() if line.startswith("msv-hil:")]
+    assert len(said) == 1 and "3 of 8 chunk files do not verify" in said[0], said
+    for name, why in damaged.items():
+        assert f"{name} {why}" in said[0], (name, said)
+        assert (out / "chunks" / (name + ".rejected")).exists()  # set aside, not deleted
+    assert {p.name: p.stat().st_ino for p in (out / "chunks").glob("*.parquet") if p.name not in damaged} == kept
+    timing = ("wall_time_s", "steps_per_s")  # the chunk's own wall clock
+    again_rows = _complete(out)  # each run once
+    assert {k: v for k, v in again_rows.items() if k not in timing} == {k: v for k, v in rows.items() if k not in timing}
+
+
+def test_verify_chunk_says_why(tmp_path):
+    """The checks the damaged files above do not reach: no proof, another campaign's proof,
+    the right proof over other runs or another controller's."""
+    from bridge.campaign.runner import verify_chunk, write_rows
+    want = {"campaign": "c0ffee", "name": "small", "chunk": "paper-0000002", "controller": "paper", "runs": [2, 4]}
+    rows = {"run": [2, 3], "controller": ["paper", "paper"], "x": [1.0, 2.0]}
+    cases = [(rows, want, None), (rows, None, "carries no proof"),
+             (rows, {**want, "campaign": "beef"}, "holds campaign 'beef', not 'c0ffee'"),
+             ({**rows, "run": [2, 2]}, want, "does not hold exactly runs 2..3"),
+             ({**rows, "controller": ["paper", "periodic"]}, want, "does not hold paper runs only")]
+    for i, (table, proof, said) in enumerate(cases):
+        path = tmp_path / f"{i}.parquet"
+        write_rows(table, path, proof)
+        why = verify_chunk(path, want)
+        assert why == said if said is None else said in why, (i, why)
+
+
+def test_final_table_must_hold_exactly_the_campaigns_runs(tmp_path):
+    from bridge.campaign import runner
+    from bridge.launch import LaunchError
+    camp = spec.load(_write(tmp_path, SMALL.format(duration=2.0)))
+    pairs = [(c, r) for c in camp.controllers for r in range(camp.runs)]
+    runner.check_rows(pa.table({"controller": [c for c, _ in pairs], "run": [r for _, r in pairs]}), camp)
+    pairs[3] = pairs[2]  # one run twice, one missing
+    with pytest.raises(LaunchError, match="1 duplicated .*1 missing"):
+        runner.check_rows(pa.table({"controller": [c for c, _ in pairs], "run": [r for _, r in pairs]}), camp)
+
+
+# -- a huge grid is walked, never built --------------------------------------------------------
+HUGE = """
+[campaign]
+name = "huge"
+scenario = "paper"
+controllers = ["paper"]
+runs = 100
+seed = 1
+
+[set]
+"scenario.duration" = 2.0
+"scenario.settle_time" = 1.0
+""" + "".join(f'\n[vary."{key}"]\ngrid = [{", ".join(str(1 + i / 1000) for i in range(64))}]\nrelative = true\n'
+              for key in ("plant.overrides.m", "plant.overrides.I_z", "controller.k11", "controller.k21",
+                          "disturbance.scale"))
+
+
+def test_a_grid_of_a_billion_points_is_walked_in_bounded_memory(tmp_path):
+    """Five grid keys of 64 values (1.07e9 points): before, the product was built in memory
+    (a MemoryError traceback after 31.6 s under a 6 GB cap); now each run's point is its index
+    in mixed radix, under a 1 GiB address-space cap."""
+    path = _write(tmp_path, HUGE)
+    probe = ("import itertools, json, resource, sys\n"
+             "from bridge.campaign import spec\n"
+             "c = spec.load(sys.argv[1])\n"
+             "keys = [k for k, _ in c.draws.grid]\n"
+             "want = next(itertools.islice(itertools.product(*(v for _, v in c.draws.grid)), 99, None))\n"
+             "print(json.dumps({'size': c.draws.grid_size, 'last': [c.draws[99][k] for k in keys], "
+             "'want': list(want), 'factors': [c.draws.factors[k] for k in keys], "
+             "'maxrss_kb': resource.getrusage(resource.RUSAGE_SELF).ru_maxrss}))\n")
+
+    def cap():
+        resource.setrlimit(resource.RLIMIT_AS, (1 << 30, 1 << 30))
+
+    p = subprocess.run([sys.executable, "-c", probe, str(path)], capture_output=True, text=True, timeout=120,
+                       preexec_fn=cap)
+    assert p.returncode == 0, p.stderr[-2000:]
+    got = json.loads(p.stdout)
+    assert got["size"] == 64 ** 5
+    assert got["last"] == [w * f for w, f in zip(got["want"], got["factors"])]  # itertools.product's order
+    assert got["maxrss_kb"] < 400_000, got

@@ -39,13 +39,12 @@ from __future__ import annotations
 import copy
 import dataclasses
 import hashlib
-import itertools
 import json
 import math
 import re
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -83,7 +82,7 @@ class Campaign:
     seed: int
     chunk_runs: int
     vary: dict  # key -> distribution table
-    draws: tuple  # per run: {key: value}
+    draws: "Draws"  # per run: {key: value}, made on demand
     paths: dict  # controller -> "batch" or "single" (see the module's docstring)
     chunk_sizes: dict  # controller -> runs per task
 
@@ -252,27 +251,63 @@ def _distribution(key: str, table: Any, file) -> tuple[str, Any, bool, list[str]
     return kind, arg, relative, also
 
 
-def _draw(vary: dict, runs: int, seed: int) -> list[dict]:
-    rng = np.random.default_rng(seed)
-    columns: dict[str, list] = {}
-    grid_keys = sorted(k for k, table in vary.items() if table[0] == "grid")
-    for key in sorted(vary):
-        kind, arg = vary[key][:2]
-        if kind == "uniform":
-            columns[key] = [float(x) for x in rng.uniform(arg[0], arg[1], runs)]
-        elif kind == "log_uniform":
-            columns[key] = [float(x) for x in np.exp(rng.uniform(math.log(arg[0]), math.log(arg[1]), runs))]
-        elif kind == "normal":
-            columns[key] = [float(x) for x in rng.normal(arg[0], arg[1], runs)]
-        elif kind == "integers":
-            columns[key] = [int(x) for x in rng.integers(arg[0], arg[1], runs, endpoint=True)]
-        elif kind == "choice":
-            columns[key] = [arg[int(i)] for i in rng.integers(0, len(arg), runs)]
-    if grid_keys:
-        points = list(itertools.product(*(vary[k][1] for k in grid_keys)))
-        for j, key in enumerate(grid_keys):
-            columns[key] = [points[i % len(points)][j] for i in range(runs)]
-    return [{k: columns[k][i] for k in sorted(columns)} for i in range(runs)]
+class Draws(Sequence):
+    """Every run's drawn values, made on demand (a run's ``{key: value}`` by index or slice):
+    random keys as columns of the draws (8 bytes a run; a choice as indices into its list), grid
+    keys from the run's index in mixed radix (the last grid key varies fastest, as
+    ``itertools.product`` orders them), so a grid of any size costs its value lists only. A key
+    named in another's ``also`` takes that key's draw; ``factors`` multiply relative keys."""
+
+    def __init__(self, vary: dict, runs: int, seed: int, factors: dict | None = None):
+        rng = np.random.default_rng(seed)
+        self.runs = runs
+        self.factors = dict(factors or {})  # key -> the base value a relative key multiplies
+        self.columns: dict[str, tuple[str, np.ndarray, list]] = {}
+        for key in sorted(vary):  # the draws in sorted key order, one column per key
+            kind, arg = vary[key][:2]
+            if kind == "uniform":
+                self.columns[key] = (kind, rng.uniform(arg[0], arg[1], runs), arg)
+            elif kind == "log_uniform":
+                self.columns[key] = (kind, np.exp(rng.uniform(math.log(arg[0]), math.log(arg[1]), runs)), arg)
+            elif kind == "normal":
+                self.columns[key] = (kind, rng.normal(arg[0], arg[1], runs), arg)
+            elif kind == "integers":
+                self.columns[key] = (kind, rng.integers(arg[0], arg[1], runs, endpoint=True), arg)
+            elif kind == "choice":
+                self.columns[key] = (kind, rng.integers(0, len(arg), runs), arg)
+        self.grid = [(k, vary[k][1]) for k in sorted(k for k, table in vary.items() if table[0] == "grid")]
+        self.grid_size = math.prod(len(values) for _, values in self.grid)
+        self.also = {other: key for key, table in vary.items() for other in table[3]}  # other -> the key it follows
+        self.keys = sorted(list(self.columns) + [k for k, _ in self.grid] + list(self.also))
+
+    def with_factors(self, factors: dict) -> "Draws":
+        new = copy.copy(self)
+        new.factors = dict(factors)
+        return new
+
+    def __len__(self) -> int:
+        return self.runs
+
+    def __getitem__(self, i):
+        if isinstance(i, slice):
+            return [self[j] for j in range(*i.indices(self.runs))]
+        if i < 0:
+            i += self.runs
+        if not 0 <= i < self.runs:
+            raise IndexError(f"run {i} of {self.runs}")
+        out = {}
+        for key, (kind, col, arg) in self.columns.items():
+            x = col[i]
+            out[key] = arg[int(x)] if kind == "choice" else (int(x) if kind == "integers" else float(x))
+        index = i % self.grid_size if self.grid else 0
+        for key, values in reversed(self.grid):
+            index, digit = divmod(index, len(values))
+            out[key] = values[digit]
+        for other, key in self.also.items():
+            out[other] = copy.deepcopy(out[key])
+        for key, factor in self.factors.items():
+            out[key] = out[key] * factor
+        return {k: out[k] for k in self.keys}
 
 
 def load(path: str | Path) -> Campaign:
@@ -328,51 +363,47 @@ def load(path: str | Path) -> Campaign:
     for key, other in linked:
         if other in vary or sum(o == other for _, o in linked) > 1:
             raise ConfigError(file, f"vary.{key}.also", f"{other!r} is drawn by another [vary] table")
-    draws = _draw(vary, head["runs"], head["seed"])
-    for key, (kind, arg, relative, also) in vary.items():
-        for other in also:
-            b = _base_value(base_sc, base, other, file, f"vary.{key}.also") if relative else None
-            for d in draws:
-                d[other] = d[key] * b if relative else copy.deepcopy(d[key])
+    factors = {}
+    for key, (_, _, relative, also) in vary.items():
         if relative:
-            b = _base_value(base_sc, base, key, file, f"vary.{key}")
-            for d in draws:
-                d[key] = d[key] * b
-    draws = [dict(sorted(d.items())) for d in draws]
+            for other in also:
+                factors[other] = _base_value(base_sc, base, other, file, f"vary.{key}.also")
+            factors[key] = _base_value(base_sc, base, key, file, f"vary.{key}")
+    draws = Draws(vary, head["runs"], head["seed"], factors)
     camp = Campaign(name=head["name"], file=file, description=head["description"], base=base,
                     base_file=str(base_path), controllers=tuple(controllers), runs=head["runs"], seed=head["seed"],
                     chunk_runs=head["chunk_runs"], vary={k: list(v) for k, v in vary.items()},
-                    draws=tuple(draws), paths={}, chunk_sizes={})
-    built = validate_runs(camp)
-    paths = {c: path_of(built, c) for c in controllers}
+                    draws=draws, paths={}, chunk_sizes={})
+    paths = validate_runs(camp)
     steps = max(1, base_sc.samples * base_sc.sensor_every)
     sizes = {c: min(head["chunk_runs"] or max(1, int(CHUNK_BOAT_STEPS[paths[c]] // steps)), head["runs"])
              for c in controllers}
     return dataclasses.replace(camp, paths=paths, chunk_sizes=sizes)
 
 
-def path_of(built, controller: str) -> str:
-    """"batch" when the batch engine can fly every run under ``controller``, else "single"."""
-    from bridge.campaign.engine import refusal
-    return "batch" if refusal(built, controller) is None else "single"
-
-
-def validate_runs(camp: Campaign) -> list:
-    """Build every run's scenario (as a scenario file is checked) before anything runs; returns them."""
-    from bridge.campaign.engine import check_uniform
-    built = []
+def validate_runs(camp: Campaign) -> dict:
+    """Build every run's scenario (as a scenario file is checked) before anything runs; each
+    is checked against the first and dropped (memory stays that of one). Returns each
+    controller's path: "batch" when the batch engine can fly every run under it, else "single"."""
+    from bridge.campaign.engine import check_uniform, refusal
+    first = None
+    batchable = {c: True for c in camp.controllers}
     for i in range(camp.runs):
         try:
-            built.append(camp.scenario(i))
+            sc = camp.scenario(i)
         except ValueError as exc:  # ConfigError, or a key the base scenario lacks
             key = exc.key if isinstance(exc, ConfigError) else "value"
             msg = str(exc).split(": ", 2)[-1] if isinstance(exc, ConfigError) else str(exc)
             raise ConfigError(camp.file, f"run {i}: {key}", f"{msg} (drawn: {_drawn_text(camp.draws[i])})") from None
-    try:
-        check_uniform(built)
-    except ValueError as exc:
-        raise ConfigError(camp.file, "vary", str(exc)) from None
-    return built
+        first = sc if first is None else first
+        try:
+            check_uniform([first, sc])
+        except ValueError as exc:
+            raise ConfigError(camp.file, "vary", str(exc)) from None
+        for c in camp.controllers:
+            if batchable[c] and refusal([sc], c) is not None:
+                batchable[c] = False
+    return {c: "batch" if batchable[c] else "single" for c in camp.controllers}
 
 
 def _drawn_text(values: dict) -> str:
