@@ -19,6 +19,7 @@ exactly the expected (controller, run) pairs before `runs.parquet` is written.
 """
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import sys
@@ -69,12 +70,14 @@ def proof(camp: specs.Campaign, cid: str, controller: str, first: int, end: int)
 
 
 def write_rows(rows: dict, path: Path, chunk: dict | None = None) -> None:
-    """The rows as Parquet with page checksums (and ``chunk``'s proof in its metadata): written
-    to a temporary name, synced, then renamed, so the file is there only complete."""
+    """The rows as Parquet with page checksums (and ``chunk``'s proof in its metadata, with the
+    digest of the rows' values): written to a temporary name, synced, then renamed, so the file
+    is there only complete."""
     import pyarrow as pa
     import pyarrow.parquet as pq
     table = pa.table(rows)
     if chunk is not None:
+        chunk = dict(chunk, digest=_digest(table))
         table = table.replace_schema_metadata({PROOF_KEY: json.dumps(chunk, sort_keys=True).encode()})
     tmp = path.with_suffix(".tmp")
     with open(tmp, "wb") as fh:
@@ -82,6 +85,13 @@ def write_rows(rows: dict, path: Path, chunk: dict | None = None) -> None:
         fh.flush()
         os.fsync(fh.fileno())
     os.replace(tmp, path)
+
+
+def _digest(table) -> str:
+    """SHA-256 of every value of the table, column by column in name order: a changed byte the
+    page checksums do not cover (statistics, a dictionary, the footer) still shows."""
+    values = {name: table.column(name).to_pylist() for name in sorted(table.column_names)}
+    return hashlib.sha256(json.dumps(values, sort_keys=True, default=repr).encode()).hexdigest()
 
 
 def _read(path) -> "pa.Table":  # noqa: F821
@@ -109,6 +119,8 @@ def verify_chunk(path: Path, expected: dict) -> str | None:
     for key in ("campaign", "chunk"):
         if got.get(key) != expected[key]:
             return f"holds {key} {got.get(key)!r}, not {expected[key]!r}"
+    if got.get("digest") != _digest(table):
+        return "unreadable (its values do not match its digest)"
     first, end = expected["runs"]
     names = table.column_names
     if "run" not in names or table.column("run").to_pylist() != list(range(first, end)):
