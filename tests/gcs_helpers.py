@@ -8,7 +8,7 @@ import time
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
-from bridge.link.transport import free_udp_ports  # noqa: E402
+from bridge.link.transport import UdpLink, free_udp_ports  # noqa: E402
 
 SCENARIO = "bridge/scenarios/paper.toml"
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -28,6 +28,19 @@ def start_boat(procs, out, *autopilot_args, plant: bool = True, plant_args=(), c
                          "--out", str(out / "plant"), *plant_args, cwd=ROOT)
         pl.wait_for("READY")
     return gcs_port, ap, pl, plant_port
+
+
+def start_signed_plant(procs, out, key_file):
+    """A real-time plant whose link is signed with ``key_file``, with the test standing where
+    the autopilot would: returns (plant Proc, the test's UdpLink to it)."""
+    ap_port, plant_port = free_udp_ports(2)
+    link = UdpLink(ap_port, plant_port)
+    plant = procs.start("plant_sim.process", "--scenario", os.path.join(ROOT, SCENARIO), "--clock", "realtime",
+                        "--duration", "60", "--port", str(plant_port), "--autopilot-port", str(ap_port),
+                        "--out", str(out / "plant"), "--signing-key", str(key_file),
+                        "--watchdog-timeout", "30", cwd=ROOT)
+    plant.wait_for("READY")
+    return plant, link
 
 
 def connect(gcs_port: int):

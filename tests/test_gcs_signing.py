@@ -5,9 +5,8 @@ from __future__ import annotations
 import json
 import os
 
-from bridge.link.transport import UdpLink, free_udp_ports
 from bridge.link.wire import Codec, load_signing_key, read_telemetry
-from tests.gcs_helpers import ROOT, SCENARIO, command, connect, mavutil, start_boat, wait_for
+from tests.gcs_helpers import command, connect, mavutil, start_boat, start_signed_plant, wait_for
 from tests.procs import Procs
 
 mavlink = mavutil.mavlink
@@ -59,16 +58,10 @@ def test_unsigned_arm_and_parameter_write_change_nothing_signed_ones_work(tmp_pa
 def test_plant_refuses_an_unsigned_setpoint_and_applies_a_signed_one(tmp_path):
     key_file = _key_file(tmp_path)
     key = load_signing_key(key_file)
-    ap_port, plant_port = free_udp_ports(2)
-    link = UdpLink(ap_port, plant_port)  # the test stands where the autopilot would
     signed, unsigned = Codec(1, 1), Codec(1, 1)
     signed.sign(key)
     with Procs() as procs:
-        plant = procs.start("plant_sim.process", "--scenario", os.path.join(ROOT, SCENARIO), "--clock", "realtime",
-                            "--duration", "60", "--port", str(plant_port), "--autopilot-port", str(ap_port),
-                            "--out", str(tmp_path / "plant"), "--signing-key", str(key_file),
-                            "--watchdog-timeout", "30", cwd=ROOT)
-        plant.wait_for("READY")
+        plant, link = start_signed_plant(procs, tmp_path, key_file)
 
         def samples(n):
             """The next n telemetry samples; each must carry a valid signature (the codec refuses others)."""

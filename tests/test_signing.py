@@ -8,16 +8,14 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import time
 
 import pytest
 
 from bridge.link.signing import SIGNATURE_LEN
-from bridge.link.transport import UdpLink, free_udp_ports
 from bridge.link.wire import (AUTOPILOT_COMPONENT, PLANT_COMPONENT, SIGNING_EPOCH_S, Codec, load_signing_key,
                               mavlink, read_telemetry)
-from tests.gcs_helpers import ROOT, SCENARIO
+from tests.gcs_helpers import start_signed_plant
 from tests.procs import Procs
 
 KEY = bytes(range(32))
@@ -152,14 +150,8 @@ def test_the_plant_process_survives_a_poisoned_frame_and_a_restarted_autopilot(t
     key_file = tmp_path / "link.key"
     key_file.write_text(KEY.hex())
     key = load_signing_key(key_file)
-    ap_port, plant_port = free_udp_ports(2)
-    link = UdpLink(ap_port, plant_port)  # the test stands where the autopilot would
     with Procs() as procs:
-        plant = procs.start("plant_sim.process", "--scenario", os.path.join(ROOT, SCENARIO), "--clock", "realtime",
-                            "--duration", "60", "--port", str(plant_port), "--autopilot-port", str(ap_port),
-                            "--out", str(tmp_path / "plant"), "--signing-key", str(key_file),
-                            "--watchdog-timeout", "30", cwd=ROOT)
-        plant.wait_for("READY")
+        plant, link = start_signed_plant(procs, tmp_path, key_file)
         autopilot = Codec(1, AUTOPILOT_COMPONENT)
         autopilot.sign(key)
 
