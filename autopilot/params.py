@@ -276,6 +276,8 @@ class VehicleParams:
                          "(MAV_CMD_DO_CHANGE_SPEED changes it)")
     wp_radius: float = _p(0.5, "m", 0.01, 100.0, "a waypoint, guided target or home counts as reached "
                           "within this distance (MISSION_ITEM_REACHED, RTL then HOLD)")
+    loit_radius: float = _p(2.0, "m", 0.2, 100.0, "LOITER keeps the boat within this distance of its loiter "
+                            "point, circling it at half this radius (autopilot.guidance.loiter)")
     fence_enable: int = _p(1, "1", 0, 1, "1: an uploaded geofence is checked at every telemetry sample "
                            "(MAV_CMD_DO_FENCE_ENABLE sets it); 0: not checked")
     fence_action: int = _p(1, "1", 0, 2, "on a geofence breach: 0 report only, 1 RTL, 2 HOLD (Rover's numbers)")

@@ -6,14 +6,24 @@ ground station, docs/ground-station.md):
 
 ========  ==  ===============================================================
 MANUAL     0  no control law: zero set-points (there is no RC to steer with)
-HOLD       4  hold the position where the mode was entered
-AUTO      10  fly the uploaded mission (a smooth path through its waypoints,
-              ``autopilot.mission``) from where AUTO was entered, resuming at
-              the current waypoint; with no mission, the scenario's reference
+HOLD       4  stop, braking at ``guidance.ACCEL_M_S2``, and hold where stopped
+LOITER     5  circle the loiter point at half LOIT_RADIUS (``guidance.loiter``)
+AUTO      10  fly the uploaded mission (legs and turns, ``autopilot.guidance``),
+              resuming at the current waypoint; with no mission, the
+              scenario's reference
 RTL       11  go to the nearest of home and the rally points, then HOLD there
 GUIDED    15  go to the last guided target at the mission speed, then hold it;
-              no target yet: hold the position where the mode was entered
+              no target yet: as HOLD
 ========  ==  ===============================================================
+
+Every mode but AUTO on the scenario's reference flies a path (``autopilot.guidance``) with
+a virtual target that waits for the boat: ``observe`` updates it once per sample with the
+boat's (estimated) position, before the control step samples it. A new path (a mode, a
+guided target, a mission or its current item, a speed) starts from the virtual target's
+present position, course and speed, so the reference never jumps nor restarts from rest;
+from the boat's position, heading and surge speed when no path is flown (the scenario's
+reference, the first sample, a plant restart). Entering the mode the boat is in, or
+sending the guided target it has (within SAME_TARGET_M), changes nothing (as ArduPilot).
 
 The autopilot starts armed in AUTO on the scenario's reference unless told otherwise, so
 a run without a ground station tracks the scenario exactly as before. Disarmed (or in
@@ -35,11 +45,13 @@ from typing import Callable, Sequence
 
 from autopilot.battery import Battery
 from autopilot.fence import Fence
-from autopilot.mission import WaypointPath
+from autopilot.guidance import Target, legs, loiter, stop
 from autopilot.params import VehicleParams
 
-MANUAL, HOLD, AUTO, RTL, GUIDED = 0, 4, 10, 11, 15
-MODE_NAMES = {MANUAL: "MANUAL", HOLD: "HOLD", AUTO: "AUTO", RTL: "RTL", GUIDED: "GUIDED"}
+MANUAL, HOLD, LOITER, AUTO, RTL, GUIDED = 0, 4, 5, 10, 11, 15
+MODE_NAMES = {MANUAL: "MANUAL", HOLD: "HOLD", LOITER: "LOITER", AUTO: "AUTO", RTL: "RTL", GUIDED: "GUIDED"}
+SAME_TARGET_M = 0.01  # a guided target this close to the one flown is the same (a stream of it)
+MOVING_M_S = 0.02  # a virtual target slower than this starts a new path along the boat's heading
 HOME = (0.0, 0.0)  # local North, East of home: the origin, as HOME_POSITION says
 CONVERGED_M = 0.25  # within this of the scenario's reference ...
 CONVERGED_FOR_S = 5.0  # ... for this long (vehicle time): "converged"
@@ -80,6 +92,7 @@ class Vehicle:
         self.battery_failsafe = False
         self.guided_target: Point | None = None
         self.target: Point | None = None  # where GUIDED or RTL goes, until reached
+        self.loiter_point: Point | None = None  # the centre LOITER circles
         self.reference: Callable = scenario_reference
         self.t: float | None = None
         self.state: Sequence[float] | None = None
@@ -126,6 +139,8 @@ class Vehicle:
         self.t, self.state = t, state
         if self._engage_pending:
             self._engage()
+        if isinstance(self.reference, Target) and self.active:
+            self.reference.update(t, state)  # the path parameter's update law, at this sample
         self._watch()
 
     def restart(self) -> None:
@@ -133,6 +148,7 @@ class Vehicle:
         from the next sample's position and time."""
         self.state = None
         self.t = None
+        self.reference = self.scenario_reference  # the old path is on the old plant's clock
         self._engage()
 
     def arm(self, armed: bool) -> None:
@@ -140,16 +156,20 @@ class Vehicle:
             self.armed = armed
             self.notices.append((NOTICE, "Armed" if armed else "Disarmed"))
 
-    def set_mode(self, mode: int, hold_at: Point | None = None) -> bool:
-        """Enter ``mode`` (re-entering restarts it); False if the mode is unknown."""
+    def set_mode(self, mode: int) -> bool:
+        """Enter ``mode`` (the mode the boat is in: nothing changes); False if it is unknown."""
         if mode not in MODE_NAMES:
             return False
+        if mode != self.mode:
+            self._switch(mode)
+            self._engage()
+        return True
+
+    def _switch(self, mode: int) -> None:
         if self.mode == AUTO and mode != AUTO and self.mission_state == ACTIVE:
             self.mission_state = PAUSED
         self.mode = mode
         self.notices.append((NOTICE, f"Mode {MODE_NAMES[mode]}"))
-        self._engage(hold_at)
-        return True
 
     def set_mission(self, waypoints: Sequence[tuple[int, Point]], speed: float | None = None,
                     rtl_at_end: bool = False, total: int | None = None) -> None:
@@ -182,16 +202,26 @@ class Vehicle:
         """MISSION_START: AUTO from the waypoint at or after item ``seq``; False without a mission."""
         if not self.waypoints or not self.set_mission_current(seq):
             return False
-        return self.set_mode(AUTO)
+        if self.mode != AUTO:
+            self.set_mode(AUTO)
+        elif self.mission_state != ACTIVE:  # in AUTO on the scenario's reference
+            self._engage()
+        return True
 
     def set_speed(self, speed: float) -> None:
-        """DO_CHANGE_SPEED: the speed from now on; a path being flown restarts from here at it."""
+        """DO_CHANGE_SPEED: the speed from now on; a path being flown continues at it."""
+        if float(speed) == self.speed:
+            return
         self.mission_speed = float(speed)
         self.notices.append((INFO, f"Speed {speed:g} m/s"))
-        if self.mode in (AUTO, GUIDED, RTL):
+        if self.mode in (AUTO, GUIDED, RTL, LOITER) and isinstance(self.reference, Target):
             self._engage()
 
     def set_guided_target(self, x: float, y: float) -> None:
+        """The guided target; the one flown again (a stream of it) changes nothing."""
+        old = self.guided_target
+        if old is not None and math.hypot(x - old[0], y - old[1]) < SAME_TARGET_M:
+            return
         self.guided_target = (x, y)
         if self.mode == GUIDED:
             self._engage()
@@ -225,9 +255,9 @@ class Vehicle:
                 self._reached_waypoint(seq)
         elif self.target is not None and math.hypot(x - self.target[0], y - self.target[1]) < radius:
             target, self.target = self.target, None
-            if self.mode == RTL:
+            if self.mode == RTL:  # HOLD on the RTL path, which stops at the point
                 self.notices.append((NOTICE, "Reached home" if target == self.home else "Reached rally point"))
-                self.set_mode(HOLD, hold_at=target)
+                self._switch(HOLD)
             else:
                 self.notices.append((INFO, "Reached guided target"))
         self._watch_fence(x, y)
@@ -282,27 +312,43 @@ class Vehicle:
             self.notices.append((NOTICE, f"Converged: within {CONVERGED_M:g} m of the reference "
                                          f"for {CONVERGED_FOR_S:g} s"))
 
-    def _engage(self, hold_at: Point | None = None) -> None:
-        """Pick the reference of the current mode, starting here and now."""
+    def _start(self) -> tuple[Point, float, float]:
+        """Where a new path starts: the virtual target's position, course and speed; the boat's
+        position, heading and surge speed when no path is flown or the target is at rest."""
+        x, y, psi, u = self.state[:4]
+        ref = self.reference
+        if isinstance(ref, Target):
+            tx, ty, course = ref.course()
+            return (tx, ty), (course if ref.sd >= MOVING_M_S else psi), ref.sd
+        return (x, y), psi, max(0.0, u)
+
+    def _engage(self) -> None:
+        """Pick the reference of the current mode, continuing from the present one."""
         self.converged = False
         self._close_since = None
         self.target = None
+        self.loiter_point = None
         if self.state is None:  # position unknown until the first sample
             self._engage_pending = self.mode != AUTO or bool(self.waypoints)
             return
         self._engage_pending = False
-        here = (self.state[0], self.state[1])
-        if self.mode == AUTO and self.waypoints:
+        if self.mode == AUTO and not self.waypoints:
+            self.reference = self.scenario_reference
+            return
+        here, course, speed = self._start()
+        s = self.settings
+        if self.mode == AUTO:
             if self.mission_state == COMPLETE:
                 self.next_wp = 0
             self.mission_state = ACTIVE
             self._leg_start = here
-            points = [p for _, p in self.waypoints[self.next_wp:]]
-            self.reference = WaypointPath((here, *points), self.speed, self.t)
-        elif self.mode == AUTO:
-            self.reference = self.scenario_reference
+            path = legs(here, [p for _, p in self.waypoints[self.next_wp:]], self.speed, s.wp_radius, course)
         elif self.mode == GUIDED and self.guided_target is not None or self.mode == RTL:
             self.target = self.guided_target if self.mode == GUIDED else self.rtl_point(here)
-            self.reference = WaypointPath((here, self.target), self.speed, self.t)
+            path = legs(here, [self.target], self.speed, s.wp_radius, course)
+        elif self.mode == LOITER:
+            path = loiter(here, course, 0.5 * s.loit_radius, self.speed)
+            self.loiter_point = path.point
         else:  # HOLD, GUIDED without target, MANUAL (the controller does not run)
-            self.reference = WaypointPath((hold_at or here,), self.speed, self.t)
+            path = stop(here, course, speed)
+        self.reference = Target(path, self.t, speed)

@@ -12,7 +12,7 @@ PACKAGES = ("plant_sim", "autopilot", "bridge")
 PURE = {  # layer 1
     "plant_sim.saturation", "plant_sim.coefficients", "plant_sim.dynamics", "plant_sim.disturbance", "plant_sim.plant",
     "autopilot.params", "autopilot.reference", "autopilot.command_filter", "autopilot.rbf", "autopilot.backstepping",
-    "autopilot.trigger", "autopilot.los_pid", "autopilot.variants", "autopilot.vehicle", "autopilot.mission",
+    "autopilot.trigger", "autopilot.los_pid", "autopilot.variants", "autopilot.vehicle", "autopilot.guidance",
     "autopilot.geodesy", "autopilot.parameters", "autopilot.fence", "autopilot.battery", "autopilot.estimator",
     "plant_sim.sensors", "plant_sim.thrusters",
     "bridge.config", "bridge.link.frames", "bridge.link.serialline", "bridge.record", "bridge.stopping", "bridge.progress",

@@ -1,0 +1,333 @@
+"""Guidance for the operator's modes: paths the boat can fly, and a virtual target on them
+that waits for the boat (the manoeuvring problem), tracked by the trajectory-tracking law.
+
+**Paths** (``Path``), parameterised by arc length s (so |p'(s)| = 1): straight legs between
+waypoints joined by circular turns tangent to both legs (fillets), so the path is C1
+(position and tangent continuous; the curvature jumps between 0 and 1/R). A turn's radius
+is the largest of
+
+- ``U / TURN_RATE_RAD_S``: the boat turns at no more than TURN_RATE_RAD_S at the speed U;
+- the radius whose arc passes within ``CORNER_SHARE * WP_RADIUS`` of the corner
+  (R (1/cos(theta/2) - 1) for a turn of theta), so the corner is reached;
+- the radius whose tangent points R tan(theta/2) fit in half of each adjacent leg,
+
+that meets the last two; on a turn tighter than ``U / TURN_RATE_RAD_S`` the path slows to
+``TURN_RATE_RAD_S * R``. A path that starts moving along a heading (``legs(..., heading)``)
+begins with a turn from that heading onto its first leg (a Dubins circle-straight start),
+so a boat facing away from its first leg is given a turn it can fly, not a leg behind it.
+
+The speed along the path ``U_d(s)`` is the legs' speed, the turns' slower one, reached with
+at most ``ACCEL_M_S2`` of deceleration before each turn and before the end (where the path
+stops), and at most ``ACCEL_M_S2`` of acceleration after (applied to the target, below).
+
+**Virtual target** (``Target``): a point p_d(s) on the path with the path-parameter update
+law of the manoeuvring problem (Skjetne, Fossen & Kokotovic, Automatica 2004, the
+unit-tangent gradient update law; Fossen, Handbook of Marine Craft Hydrodynamics and Motion
+Control, path-following chapter)::
+
+    s' = (U_d(s) - K_S * e_along) / |p_d'(s)|,   e_along = T(s) . (p_d(s) - p),
+
+clamped to ``0 <= s'`` (the target never goes back) and ``s' <= s'_prev + ACCEL_M_S2 dt``.
+``e_along`` > 0 is how far the target is ahead of the boat ``p`` along the path: a boat that
+lags or stands still holds the target at most about U_d / K_S ahead of it. ``Target.update(t,
+boat)`` advances s once per control sample, with the boat's (estimated) position;
+``Target(t)`` is the reference ``(x_r, y_r, xd, yd, xdd, ydd)`` of ``autopilot.reference``:
+p_d(s), p_d' s', p_d' s'' + p_d'' s'^2 at that sample (extrapolated at s' for later t).
+"""
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+from autopilot.reference import RefSample
+
+__all__ = ["Path", "Target", "legs", "stop", "loiter", "TURN_RATE_RAD_S", "ACCEL_M_S2", "K_S"]
+
+TURN_RATE_RAD_S = 0.2  # the yaw rate a turn asks of the boat: 2/3 of the law's r* clamp (BS_R_STAR_MAX 0.3)
+ACCEL_M_S2 = 0.04  # the target's speed changes at most this fast: cs2-hil's reverse thrust (1 N on
+# m_u = 25.8 kg) with drag gives about 0.06 m/s^2 of braking at 0.44 m/s
+CORNER_SHARE = 0.6  # a turn passes within this share of WP_RADIUS of its corner
+K_S = 0.5  # 1/s: along-path gain of the update law; a still boat holds the target U_d/K_S ahead
+MIN_LEG_M = 1e-6  # shorter legs (repeated waypoints) are merged
+_STRAIGHT = 1e-6  # rad: turns smaller than this are none
+
+
+def _unit(dx: float, dy: float) -> tuple[float, float, float]:
+    n = math.hypot(dx, dy)
+    return dx / n, dy / n, n
+
+
+class _Line:
+    __slots__ = ("x0", "y0", "tx", "ty", "length")
+
+    def __init__(self, p0, p1):
+        self.x0, self.y0 = p0
+        self.tx, self.ty, self.length = _unit(p1[0] - p0[0], p1[1] - p0[1])
+
+    def at(self, d: float) -> tuple[float, float, float, float, float]:
+        return self.x0 + self.tx * d, self.y0 + self.ty * d, self.tx, self.ty, 0.0
+
+    def distance(self, x: float, y: float) -> float:
+        d = min(max((x - self.x0) * self.tx + (y - self.y0) * self.ty, 0.0), self.length)
+        return math.hypot(x - self.x0 - self.tx * d, y - self.y0 - self.ty * d)
+
+
+class _Arc:
+    """Circle of radius R about (cx, cy) from angle a0 (from North), turning ``turn`` = +1
+    to starboard (heading increasing, angle increasing) or -1 to port, over ``length``."""
+    __slots__ = ("cx", "cy", "radius", "a0", "turn", "length")
+
+    def __init__(self, center, radius: float, a0: float, turn: int, sweep: float):
+        self.cx, self.cy = center
+        self.radius, self.a0, self.turn = radius, a0, turn
+        self.length = radius * sweep
+
+    def at(self, d: float) -> tuple[float, float, float, float, float]:
+        a = self.a0 + self.turn * d / self.radius
+        c, s = math.cos(a), math.sin(a)
+        return (self.cx + self.radius * c, self.cy + self.radius * s, -self.turn * s, self.turn * c,
+                self.turn / self.radius)
+
+    def distance(self, x: float, y: float) -> float:
+        sweep = self.length / self.radius
+        rel = (self.turn * (math.atan2(y - self.cy, x - self.cx) - self.a0)) % (2 * math.pi)
+        if rel <= sweep:
+            return abs(math.hypot(x - self.cx, y - self.cy) - self.radius)
+        ends = (self.at(0.0), self.at(self.length))
+        return min(math.hypot(x - e[0], y - e[1]) for e in ends)
+
+
+class Path:
+    """Segments (lines and arcs) end to end, each with its speed cap, and the speed ``entry``
+    at which each may be entered; ``periodic`` paths (the loiter circle) repeat."""
+
+    def __init__(self, segments: Sequence, speeds: Sequence[float], entry: Sequence[float],
+                 point: tuple[float, float], heading: float, periodic: bool = False):
+        self.segments = tuple(segments)
+        self.speeds = tuple(speeds)
+        self.entry = tuple(entry)
+        self.periodic = periodic
+        starts, s = [], 0.0
+        for seg in self.segments:
+            starts.append(s)
+            s += seg.length
+        self.starts = tuple(starts)
+        self.length = s
+        self.point = point  # where a path of no length stands
+        self.heading = heading
+        self.top_speed = max(self.speeds, default=0.0)
+
+    @property
+    def end(self) -> tuple[float, float]:
+        return self.at(self.length)[:2] if self.segments else self.point
+
+    def _index(self, s: float) -> tuple[int, float]:
+        starts = self.starts
+        i = len(starts) - 1
+        while i > 0 and s < starts[i]:
+            i -= 1
+        return i, s - starts[i]
+
+    def at(self, s: float) -> tuple[float, float, float, float, float]:
+        """(x, y, T_x, T_y, curvature) at arc length s (clamped to the path; wrapped if periodic)."""
+        if not self.segments:
+            return (*self.point, math.cos(self.heading), math.sin(self.heading), 0.0)
+        s = s % self.length if self.periodic else min(max(s, 0.0), self.length)
+        i, d = self._index(s)
+        return self.segments[i].at(d)
+
+    def speed(self, s: float) -> float:
+        """U_d(s): the segment's cap, braking at ACCEL_M_S2 for what comes (turns, the end)."""
+        if not self.segments:
+            return 0.0
+        if self.periodic:
+            s %= self.length
+        i, _ = self._index(s)
+        u = self.speeds[i]
+        for j in range(i + 1, len(self.segments)):
+            u = min(u, math.sqrt(self.entry[j] ** 2 + 2.0 * ACCEL_M_S2 * (self.starts[j] - s)))
+        if not self.periodic:
+            u = min(u, math.sqrt(2.0 * ACCEL_M_S2 * max(0.0, self.length - s)))
+        return u
+
+    def distance(self, x: float, y: float) -> float:
+        """Distance from (x, y) to the nearest point of the path."""
+        if not self.segments:
+            return math.hypot(x - self.point[0], y - self.point[1])
+        return min(seg.distance(x, y) for seg in self.segments)
+
+
+def _turn_radius(speed: float, wp_radius: float, theta: float, room: float) -> float:
+    """Radius of a fillet turning by theta (0 < theta < pi) with ``room`` m of leg each side."""
+    half = 0.5 * theta
+    r_corner = CORNER_SHARE * wp_radius / (1.0 / math.cos(half) - 1.0)
+    r_room = room / math.tan(half)
+    return min(r_corner, r_room)
+
+
+def _start_turn(p0, heading: float, goal, speed: float):
+    """Arc from p0 along ``heading`` turning onto the straight line to ``goal`` (circle-straight
+    Dubins start), and the point where it leaves the circle; None when already heading there."""
+    hx, hy = math.cos(heading), math.sin(heading)
+    gx, gy = goal[0] - p0[0], goal[1] - p0[1]
+    cross, dot = hx * gy - hy * gx, hx * gx + hy * gy
+    if abs(math.atan2(cross, dot)) < 1e-3:
+        return None
+    turn = 1 if cross >= 0.0 else -1  # towards the side the goal is on (+1 starboard)
+    nx, ny = -hy * turn, hx * turn  # unit normal towards the centre
+    side = gx * nx + gy * ny
+    radius = speed / TURN_RATE_RAD_S
+    if side > 0.0:  # a circle through p0 tangent to heading passes through goal at this radius
+        radius = min(radius, (gx * gx + gy * gy) / (2.0 * side))
+    cx, cy = p0[0] + radius * nx, p0[1] + radius * ny
+    dist = math.hypot(goal[0] - cx, goal[1] - cy)
+    a0 = math.atan2(p0[1] - cy, p0[0] - cx)
+    gamma = math.atan2(goal[1] - cy, goal[0] - cx)
+    beta = math.acos(min(1.0, radius / dist))
+    a1 = gamma - turn * beta  # tangent point: the heading there points at the goal
+    sweep = (turn * (a1 - a0)) % (2.0 * math.pi)
+    arc = _Arc((cx, cy), radius, a0, turn, sweep)
+    return arc, arc.at(arc.length)[:2]
+
+
+def legs(start: tuple[float, float], waypoints: Sequence[tuple[float, float]], speed: float, wp_radius: float,
+         heading: float | None = None) -> Path:
+    """Path from ``start`` through ``waypoints`` at ``speed``: legs joined by turns; with a
+    ``heading``, it leaves ``start`` along it and turns onto the first leg."""
+    pts = [tuple(map(float, start))]
+    for p in waypoints:
+        p = (float(p[0]), float(p[1]))
+        if not all(map(math.isfinite, p)):
+            raise ValueError(f"waypoint {p!r} is not finite")
+        if math.hypot(p[0] - pts[-1][0], p[1] - pts[-1][1]) > MIN_LEG_M:
+            pts.append(p)
+    h0 = 0.0 if heading is None else heading
+    if len(pts) == 1:
+        return Path((), (), (), pts[0], h0)
+    segments, speeds, entry = [], [], []
+    if heading is not None and (first := _start_turn(pts[0], heading, pts[1], speed)) is not None:
+        arc, leave = first
+        segments.append(arc)
+        speeds.append(min(speed, TURN_RATE_RAD_S * arc.radius))
+        entry.append(speeds[-1])
+        if math.hypot(pts[1][0] - leave[0], pts[1][1] - leave[1]) > MIN_LEG_M:
+            pts[0] = leave
+        else:
+            pts.pop(0)
+            pts[0] = leave
+    # legs and fillets: each turn may use half of a leg it shares with another turn, all of
+    # the first and the last leg; cursor is where the next line starts
+    cursor, n = pts[0], len(pts)
+    for i in range(1, n):
+        a, b = pts[i - 1], pts[i]
+        ux, uy, len_in = _unit(b[0] - a[0], b[1] - a[1])
+        end, arc = b, None
+        if i < n - 1:
+            c = pts[i + 1]
+            vx, vy, len_out = _unit(c[0] - b[0], c[1] - b[1])
+            theta = math.atan2(ux * vy - uy * vx, ux * vx + uy * vy)
+            if _STRAIGHT < abs(theta) < math.pi - 1e-3:
+                room = min(len_in if i == 1 else 0.5 * len_in, len_out if i == n - 2 else 0.5 * len_out)
+                radius = _turn_radius(speed, wp_radius, abs(theta), room)
+                d = radius * math.tan(0.5 * abs(theta))
+                end = (b[0] - ux * d, b[1] - uy * d)
+                turn = 1 if theta > 0 else -1
+                center = (end[0] - uy * turn * radius, end[1] + ux * turn * radius)
+                arc = _Arc(center, radius, math.atan2(end[1] - center[1], end[0] - center[0]), turn, abs(theta))
+        if math.hypot(end[0] - cursor[0], end[1] - cursor[1]) > MIN_LEG_M:
+            segments.append(_Line(cursor, end))
+            speeds.append(speed)
+            entry.append(speed)
+        if arc is not None:
+            segments.append(arc)
+            speeds.append(min(speed, TURN_RATE_RAD_S * arc.radius))
+            entry.append(speeds[-1])
+            cursor = arc.at(arc.length)[:2]
+        else:
+            cursor = end
+    _fix_entries(segments, entry)
+    return Path(segments, speeds, entry, pts[0], h0)
+
+
+def _fix_entries(segments, entry) -> None:
+    """A segment whose start tangent differs from the previous segment's end tangent (a
+    reversal with no room to turn) is entered at rest."""
+    for j in range(1, len(segments)):
+        tx0, ty0 = segments[j - 1].at(segments[j - 1].length)[2:4]
+        tx1, ty1 = segments[j].at(0.0)[2:4]
+        if tx0 * tx1 + ty0 * ty1 < 1.0 - 1e-6:
+            entry[j] = 0.0
+
+
+def stop(start: tuple[float, float], heading: float, speed: float) -> Path:
+    """Straight on along ``heading`` from ``start`` at ``speed``, braking at ACCEL_M_S2 to a
+    stop v^2 / (2 a) further on (HOLD), and standing there."""
+    d = speed * speed / (2.0 * ACCEL_M_S2)
+    if d <= MIN_LEG_M:
+        return Path((), (), (), tuple(start), heading)
+    end = (start[0] + d * math.cos(heading), start[1] + d * math.sin(heading))
+    return Path((_Line(start, end),), (speed,), (speed,), tuple(start), heading)
+
+
+def loiter(start: tuple[float, float], heading: float, radius: float, speed: float) -> Path:
+    """A circle of ``radius`` through ``start``, tangent to ``heading`` there, turning to
+    starboard, flown round and round at ``speed`` (at most TURN_RATE_RAD_S * radius)."""
+    cx, cy = start[0] - math.sin(heading) * radius, start[1] + math.cos(heading) * radius
+    arc = _Arc((cx, cy), radius, math.atan2(start[1] - cy, start[0] - cx), 1, 2.0 * math.pi)
+    u = min(speed, TURN_RATE_RAD_S * radius)
+    return Path((arc,), (u,), (u,), (cx, cy), heading, periodic=True)
+
+
+class Target:
+    """The virtual target on ``path``: s from 0 at time ``t0``, entering at speed ``speed``."""
+
+    __slots__ = ("path", "t", "s", "sd", "sdd", "lead")
+
+    def __init__(self, path: Path, t0: float, speed: float = 0.0):
+        self.path = path
+        self.t = float(t0)
+        self.s = 0.0
+        self.sd = max(0.0, float(speed))  # s', m/s (arc length: |p_d'| = 1)
+        self.sdd = 0.0
+        self.lead = 0.0  # e_along at the last update
+
+    @property
+    def done(self) -> bool:
+        """At the end of a path that ends, at rest."""
+        p = self.path
+        return not p.periodic and self.s >= p.length and self.sd == 0.0
+
+    def update(self, t: float, boat: Sequence[float]) -> None:
+        """One control sample at time t with the boat at (boat[0], boat[1])."""
+        dt = t - self.t
+        if not dt > 0.0:
+            dt = 0.0
+        p = self.path
+        s = self.s + self.sd * dt
+        if not p.periodic:
+            s = min(s, p.length)
+        x, y, tx, ty, _ = p.at(s)
+        self.lead = tx * (x - boat[0]) + ty * (y - boat[1])
+        u_d = p.speed(s)
+        law = u_d - K_S * self.lead  # unit-tangent gradient update law, |p_d'(s)| = 1
+        sd = min(law, max(u_d, p.top_speed), self.sd + ACCEL_M_S2 * dt)
+        if sd < 0.0 or (not p.periodic and s >= p.length):
+            sd = 0.0
+        self.sdd = (sd - self.sd) / dt if dt > 0.0 else 0.0
+        self.s, self.sd, self.t = s, sd, t
+
+    def __call__(self, t: float) -> RefSample:
+        tau = t - self.t
+        s = self.s + self.sd * tau if tau > 0.0 else self.s
+        x, y, tx, ty, k = self.path.at(s)
+        sd, sdd = self.sd, self.sdd
+        k2 = k * sd * sd  # p_d'' s'^2: curvature times the normal (-T_y, T_x)
+        return x, y, tx * sd, ty * sd, tx * sdd - ty * k2, ty * sdd + tx * k2
+
+    def course(self) -> tuple[float, float, float]:
+        """(x, y, course) of the target now, and its speed is ``sd``."""
+        x, y, tx, ty, _ = self.path.at(self.s)
+        return x, y, math.atan2(ty, tx)
+
+    def __repr__(self) -> str:
+        return f"Target(s={self.s:.3f}/{self.path.length:.3f} m, s'={self.sd:.3f} m/s)"

@@ -1,0 +1,276 @@
+"""The operator's modes measured in process (lockstep): square missions from eight start
+headings, guided targets streamed at 2, 20 and 50 Hz against one sent once, HOLD entered at
+speed and LOITER, on a scenario's plant (``paper``, ``cs2-hil``).
+
+A ``Rig`` is the plant and autopilot nodes joined by a MemoryLink (the frames UDP would
+carry; the autopilot sees the boat only through them, estimated on cs2-hil) plus the
+autopilot's ground station, fed real MAVLink frames. ``python -m bridge.missions [--out
+DIR]`` runs every case and writes ``missions.json`` (per run: the mission figures and the
+per-mode metrics of ``bridge.results``) and ``missions.png`` (path flown against the legs);
+docs/ground-station.md has the numbers.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from autopilot.ground_station import GroundStation
+from autopilot.guidance import Target, _Line
+from autopilot.node import AutopilotNode
+from autopilot.vehicle import COMPLETE, GUIDED, HOLD, LOITER
+from bridge.link.transport import MemoryLink
+from bridge.link.wire import Codec, mavlink
+from bridge.results import RunResult, mode_metrics
+from bridge.scenario import Scenario, load
+from plant_sim.node import PlantNode
+
+ORIGIN = (63.4515, 10.3835)
+SQUARE_LEG_M = 3.0
+HEADINGS_DEG = tuple(range(0, 360, 45))
+CAPTURE_M = 0.1  # the first leg is captured when the boat is this close to the path on it
+REACHED_M = 0.2  # a guided target is reached within this
+STREAM_HZ = (2.0, 20.0, 50.0)
+
+
+class Rig:
+    """Plant, autopilot and its ground station in one process, stepped sample by sample."""
+
+    def __init__(self, scenario: Scenario, heading: float = 0.0, variant: str = "paper", mode: int = HOLD):
+        self.scenario = dataclasses.replace(scenario, initial_state=(0.0, 0.0, heading, 0.0, 0.0, 0.0))
+        self.plant = PlantNode(self.scenario)
+        self.node = AutopilotNode(self.scenario, variant, lockstep=False, mode=mode)
+        self.vehicle = self.node.vehicle
+        self.ground = GroundStation(self.node, ORIGIN, {})
+        self.gcs = Codec(255, 190)
+        self.plant_end, self.ap_end = MemoryLink.pair()
+
+    @property
+    def t(self) -> float:
+        return self.plant.plant.t
+
+    @property
+    def position(self) -> tuple[float, float]:
+        return tuple(self.plant.plant.state[:2])
+
+    def step(self) -> None:
+        self.plant_end.send(self.plant.telemetry())
+        replies = self.node.handle(self.ap_end.recv())
+        if replies:
+            self.ap_end.send(b"".join(replies))
+        while (d := self.plant_end.recv()) is not None:
+            self.plant.handle(d)
+        self.plant.advance()
+
+    def run(self, until, t_max: float, every=None) -> bool:
+        """Step until ``until()`` holds (True) or ``t_max`` s of simulated time pass (False);
+        ``every()`` after each step."""
+        end = self.t + t_max
+        while self.t < end:
+            self.step()
+            if every is not None:
+                every()
+            if until():
+                return True
+        return False
+
+    def ready(self) -> None:
+        """Until the autopilot steers (the estimate is up on a sensing scenario)."""
+        assert self.run(lambda: self.vehicle.state is not None and self.node.estimate_ok, 10.0)
+
+    def send(self, msg) -> list:
+        frames = self.ground.handle(self.gcs.pack(msg))
+        return [m for f in frames for m in self.gcs.decode(f)]
+
+    def position_target(self, x: float, y: float) -> None:
+        self.send(self.gcs.mav.set_position_target_local_ned_encode(
+            0, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, 0b110111111000, x, y, 0, 0, 0, 0, 0, 0, 0, 0, 0))
+
+    def result(self) -> RunResult:
+        return RunResult(self.scenario, "paper", "inprocess", "lockstep", self.plant.states.arrays(),
+                         self.plant.setpoints.arrays(), self.node.log.arrays())
+
+    def modes(self) -> dict:
+        r = self.result()
+        return mode_metrics(r, r.aligned_log())
+
+
+def _legs_distance(points, x: float, y: float) -> float:
+    return min(_Line(a, b).distance(x, y) for a, b in zip(points, points[1:]))
+
+
+def square(scenario: Scenario, heading_deg: float, leg: float = SQUARE_LEG_M) -> tuple[dict, np.ndarray, tuple]:
+    """A square mission of ``leg`` m legs from the boat at rest at the origin facing
+    ``heading_deg``: its figures, the track flown (x, y) and the path's legs."""
+    rig = Rig(scenario, math.radians(heading_deg))
+    rig.ready()
+    v = rig.vehicle
+    start = v.state[:2]
+    corners = [(leg, 0.0), (leg, leg), (0.0, leg), (0.0, 0.0)]
+    v.set_mission(list(enumerate(corners, 1)))
+    t0 = rig.t
+    assert v.start_mission(1)
+    rig.step()
+    target: Target = v.reference
+    path = target.path
+    first_line = next(i for i, seg in enumerate(path.segments) if isinstance(seg, _Line))
+    on_leg = path.starts[first_line]
+    track, closest = [], [math.inf] * len(corners)
+    captured: list[float] = []
+    cross: list[float] = []
+    legs_err: list[float] = []
+
+    def watch():
+        x, y = rig.position
+        track.append((x, y))
+        for i, c in enumerate(corners):
+            closest[i] = min(closest[i], math.hypot(x - c[0], y - c[1]))
+        d = path.distance(x, y)
+        if not captured and target.s >= on_leg and d < CAPTURE_M:
+            captured.append(rig.t)
+        if captured:
+            cross.append(d)
+            legs_err.append(_legs_distance((start, *corners), x, y))
+
+    done = rig.run(lambda: v.mission_state == COMPLETE, 400.0, watch)
+    t_mission = rig.t - t0
+    drawn = sum(math.hypot(b[0] - a[0], b[1] - a[1]) for a, b in zip((start, *corners), corners))
+    cross_a = np.array(cross) if cross else np.array([math.nan])
+    out = {
+        "heading_deg": heading_deg, "complete": done, "mission_time_s": t_mission,
+        "legs_length_m": drawn, "path_length_m": path.length, "speed_m_s": v.speed,
+        "time_over_legs_time": t_mission / (drawn / v.speed),
+        "time_over_path_time": t_mission / (path.length / v.speed),
+        "capture_time_s": captured[0] - t0 if captured else None,
+        "rms_cross_track_m": float(np.sqrt(np.mean(cross_a ** 2))), "max_cross_track_m": float(np.max(cross_a)),
+        "max_distance_to_legs_m": float(np.max(legs_err)) if legs_err else None,
+        "corner_closest_m": closest, "wp_radius_m": v.settings.wp_radius,
+        "corners_within_radius": all(c <= v.settings.wp_radius for c in closest),
+        "modes": rig.modes(),
+    }
+    return out, np.array(track), (start, *corners)
+
+
+def guided(scenario: Scenario, rate_hz: float | None, goal=(3.0, 2.0), t_max: float = 120.0) -> dict:
+    """GUIDED from rest to ``goal``: the target sent once (``rate_hz`` None) or streamed at
+    ``rate_hz``; the time until the boat is within REACHED_M of it."""
+    rig = Rig(scenario, 0.0, mode=GUIDED)
+    rig.ready()
+    t0 = rig.t
+    rig.position_target(*goal)
+    next_send = [t0 + (1.0 / rate_hz if rate_hz else math.inf)]
+
+    def stream():
+        if rig.t >= next_send[0]:
+            rig.position_target(*goal)
+            next_send[0] += 1.0 / rate_hz
+
+    def near():
+        x, y = rig.position
+        return math.hypot(x - goal[0], y - goal[1]) < REACHED_M
+
+    reached = rig.run(near, t_max, stream)
+    return {"rate_hz": rate_hz, "reached": reached, "time_s": rig.t - t0 if reached else None,
+            "modes": rig.modes()}
+
+
+def hold_at_speed(scenario: Scenario, speed: float = 0.3, hold_s: float = 60.0) -> dict:
+    """Along a long straight mission at ``speed``, HOLD after 20 s: distance run on, and how
+    far the boat stays from where it stopped."""
+    rig = Rig(scenario, 0.0)
+    rig.ready()
+    v = rig.vehicle
+    v.set_mission([(1, (50.0, 0.0))], speed=speed)
+    v.start_mission(1)
+    rig.run(lambda: False, 20.0)
+    x0, y0 = rig.position
+    u0 = rig.plant.plant.state[3]
+    v.set_mode(HOLD)
+    hold = v.reference.path.end
+    err: list[float] = []
+    rig.run(lambda: False, hold_s, lambda: err.append(math.hypot(rig.position[0] - hold[0],
+                                                                  rig.position[1] - hold[1])))
+    settle = err[len(err) // 2:]
+    return {"entry_speed_m_s": u0, "stop_distance_m": math.hypot(hold[0] - x0, hold[1] - y0),
+            "max_distance_from_hold_m": float(max(err)), "rms_distance_second_half_m": float(np.sqrt(np.mean(
+                np.square(settle)))), "modes": rig.modes()}
+
+
+def loiter(scenario: Scenario, duration: float = 120.0) -> tuple[dict, np.ndarray]:
+    """LOITER entered at rest: the share of time within LOIT_RADIUS of the loiter point."""
+    rig = Rig(scenario, 0.0)
+    rig.ready()
+    v = rig.vehicle
+    v.set_mode(LOITER)
+    centre, radius = v.loiter_point, v.settings.loit_radius
+    dist: list[float] = []
+    track: list = []
+
+    def watch():
+        track.append(rig.position)
+        dist.append(math.hypot(rig.position[0] - centre[0], rig.position[1] - centre[1]))
+
+    rig.run(lambda: False, duration, watch)
+    d = np.array(dist)
+    return {"loit_radius_m": radius, "share_within": float(np.mean(d <= radius)), "max_distance_m": float(d.max()),
+            "circle_radius_m": 0.5 * radius, "rms_off_circle_m": float(np.sqrt(np.mean((d - 0.5 * radius) ** 2))),
+            "modes": rig.modes()}, np.array(track)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", type=Path, default=Path("out/missions"))
+    ap.add_argument("--scenarios", nargs="+", default=["paper", "cs2-hil"])
+    args = ap.parse_args(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
+    report: dict = {}
+    tracks: dict = {}
+    for name in args.scenarios:
+        sc = load(name)
+        runs = []
+        for h in HEADINGS_DEG:
+            fig, track, legs = square(sc, h)
+            runs.append(fig)
+            tracks[(name, h)] = (track, legs)
+            print(name, h, {k: fig[k] for k in ("rms_cross_track_m", "max_cross_track_m", "time_over_legs_time",
+                                                "corners_within_radius")}, flush=True)
+        once = guided(sc, None)
+        streams = [guided(sc, hz) for hz in STREAM_HZ]
+        hold = hold_at_speed(sc)
+        loit, _ = loiter(sc)
+        report[name] = {"square": runs, "guided_once": once, "guided_streamed": streams, "hold": hold, "loiter": loit}
+        print(name, "guided", once["time_s"], [s["time_s"] for s in streams], "hold", hold["stop_distance_m"],
+              hold["max_distance_from_hold_m"], "loiter", loit["share_within"], flush=True)
+    (args.out / "missions.json").write_text(json.dumps(report, indent=1))
+    _figure(tracks, args.out / "missions.png")
+    return 0
+
+
+def _figure(tracks: dict, path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    names = sorted({n for n, _ in tracks})
+    fig, axes = plt.subplots(1, len(names), figsize=(6 * len(names), 6), squeeze=False)
+    for ax, name in zip(axes[0], names):
+        for (n, h), (track, legs) in sorted(tracks.items()):
+            if n != name:
+                continue
+            ax.plot(track[:, 1], track[:, 0], lw=0.8, label=f"start {h} deg")
+        lx, ly = zip(*legs)
+        ax.plot(ly, lx, "k--", lw=1.2, label="legs")
+        ax.set_title(f"{name}: square of {SQUARE_LEG_M:g} m legs, 8 start headings")
+        ax.set_xlabel("East (m)")
+        ax.set_ylabel("North (m)")
+        ax.set_aspect("equal")
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
