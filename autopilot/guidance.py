@@ -2,19 +2,23 @@
 that waits for the boat (the manoeuvring problem), tracked by the trajectory-tracking law.
 
 **Paths** (``Path``), parameterised by arc length s (so |p'(s)| = 1): straight legs between
-waypoints joined by circular turns tangent to both legs (fillets), so the path is C1
-(position and tangent continuous; the curvature jumps between 0 and 1/R). A turn's radius
-is the largest of
+waypoints joined by turns tangent to both legs, so the path is C1 (position and tangent
+continuous). A corner's turn (``_Turn``) is a symmetric pair of clothoids (Euler spirals):
+the curvature rises linearly from 0 to 2 theta / L at mid-turn and falls back to 0, so the
+yaw rate the reference asks ramps up and down instead of stepping (measured: a circular
+fillet's curvature step kicked the sway-heading coupling of the law at low speed, 0.4 m of
+overshoot on a 3 m square; the clothoid pair 0.14 m). Its length L is the longest that
 
-- ``U / TURN_RATE_RAD_S``: the boat turns at no more than TURN_RATE_RAD_S at the speed U;
-- the radius whose arc passes within ``CORNER_SHARE * WP_RADIUS`` of the corner
-  (R (1/cos(theta/2) - 1) for a turn of theta), so the corner is reached;
-- the radius whose tangent points R tan(theta/2) fit in half of each adjacent leg,
+- passes within ``CORNER_SHARE * WP_RADIUS`` of the corner (so the corner is reached), and
+- fits its tangent points in half of each leg it shares with another turn (all of the
+  first and last legs);
 
-that meets the last two; on a turn tighter than ``U / TURN_RATE_RAD_S`` the path slows to
-``TURN_RATE_RAD_S * R``. A path that starts moving along a heading (``legs(..., heading)``)
-begins with a turn from that heading onto its first leg (a Dubins circle-straight start),
-so a boat facing away from its first leg is given a turn it can fly, not a leg behind it.
+where it would ask more than ``TURN_RATE_RAD_S`` (the boat's turning ability: the law's
+clamp of r*) the path slows to ``TURN_RATE_RAD_S / curvature``. A path that starts moving
+along a heading (``legs(..., heading)``) begins with a circular turn of radius U /
+TURN_RATE_RAD_S (less if the first waypoint is closer) from that heading onto its first leg
+(a Dubins circle-straight start), so a boat facing away from its first leg is given a turn
+it can fly, not a leg behind it.
 
 The speed along the path ``U_d(s)`` is the legs' speed, the turns' slower one, reached with
 at most ``ACCEL_M_S2`` of deceleration before each turn and before the end (where the path
@@ -27,9 +31,10 @@ Control, path-following chapter)::
 
     s' = (U_d(s) - K_S * e_along) / |p_d'(s)|,   e_along = T(s) . (p_d(s) - p),
 
-clamped to ``0 <= s'`` (the target never goes back) and ``s' <= s'_prev + ACCEL_M_S2 dt``.
+clamped to ``0 <= s'`` (the target never goes back) and to ``s'_prev - BRAKE_M_S2 dt <= s'
+<= s'_prev + ACCEL_M_S2 dt`` (bounded acceleration and deceleration of the reference).
 ``e_along`` > 0 is how far the target is ahead of the boat ``p`` along the path: a boat that
-lags or stands still holds the target at most about U_d / K_S ahead of it. ``Target.update(t,
+lags or stands still holds the target at most about U_d / K_S + U_d^2 / (2 BRAKE_M_S2) ahead. ``Target.update(t,
 boat)`` advances s once per control sample, with the boat's (estimated) position;
 ``Target(t)`` is the reference ``(x_r, y_r, xd, yd, xdd, ydd)`` of ``autopilot.reference``:
 p_d(s), p_d' s', p_d' s'' + p_d'' s'^2 at that sample (extrapolated at s' for later t).
@@ -41,12 +46,13 @@ from typing import Sequence
 
 from autopilot.reference import RefSample
 
-__all__ = ["Path", "Target", "legs", "stop", "loiter", "TURN_RATE_RAD_S", "ACCEL_M_S2", "K_S"]
+__all__ = ["Path", "Target", "legs", "stop", "loiter", "TURN_RATE_RAD_S", "ACCEL_M_S2", "BRAKE_M_S2", "K_S", "CORNER_SHARE"]
 
-TURN_RATE_RAD_S = 0.2  # the yaw rate a turn asks of the boat: 2/3 of the law's r* clamp (BS_R_STAR_MAX 0.3)
+TURN_RATE_RAD_S = 0.3  # the most yaw rate a turn asks of the boat: the law's r* clamp (BS_R_STAR_MAX)
 ACCEL_M_S2 = 0.04  # the target's speed changes at most this fast: cs2-hil's reverse thrust (1 N on
 # m_u = 25.8 kg) with drag gives about 0.06 m/s^2 of braking at 0.44 m/s
-CORNER_SHARE = 0.6  # a turn passes within this share of WP_RADIUS of its corner
+BRAKE_M_S2 = 2.0 * ACCEL_M_S2  # ... and slows at most this fast, when it waits for the boat
+CORNER_SHARE = 0.9  # a turn passes within this share of WP_RADIUS of its corner
 K_S = 0.5  # 1/s: along-path gain of the update law; a still boat holds the target U_d/K_S ahead
 MIN_LEG_M = 1e-6  # shorter legs (repeated waypoints) are merged
 _STRAIGHT = 1e-6  # rad: turns smaller than this are none
@@ -95,6 +101,69 @@ class _Arc:
             return abs(math.hypot(x - self.cx, y - self.cy) - self.radius)
         ends = (self.at(0.0), self.at(self.length))
         return min(math.hypot(x - e[0], y - e[1]) for e in ends)
+
+
+_GAUSS = ((-math.sqrt(0.6), 5.0 / 9.0), (0.0, 8.0 / 9.0), (math.sqrt(0.6), 5.0 / 9.0))
+_CLOTHOID_STEPS = 32
+
+
+class _Turn:
+    """Continuous-curvature turn: two clothoids, the curvature rising linearly from 0 to
+    2 theta / L at mid-turn and back to 0, turning the heading from h0 by theta over L
+    (so the reference's yaw rate ramps instead of stepping). Position by 3-point
+    Gauss-Legendre over _CLOTHOID_STEPS tabulated pieces (exact at the table's knots)."""
+    __slots__ = ("x0", "y0", "h0", "theta", "length", "_knots")
+
+    def __init__(self, p0, h0: float, theta: float, length: float):
+        self.x0, self.y0 = p0
+        self.h0, self.theta, self.length = h0, theta, length
+        self._knots = [(0.0, self.x0, self.y0)]
+        step = length / _CLOTHOID_STEPS
+        for k in range(_CLOTHOID_STEPS):
+            d0, x, y = self._knots[-1]
+            dx, dy = self._piece(d0, d0 + step)
+            self._knots.append((d0 + step, x + dx, y + dy))
+
+    def _heading(self, d: float) -> float:
+        f = d / self.length
+        return self.h0 + self.theta * (2.0 * f * f if f <= 0.5 else 1.0 - 2.0 * (1.0 - f) ** 2)
+
+    def _piece(self, a: float, b: float) -> tuple[float, float]:
+        half, mid = 0.5 * (b - a), 0.5 * (a + b)
+        sx = sy = 0.0
+        for z, w in _GAUSS:
+            h = self._heading(mid + half * z)
+            sx += w * math.cos(h)
+            sy += w * math.sin(h)
+        return half * sx, half * sy
+
+    def at(self, d: float) -> tuple[float, float, float, float, float]:
+        k = min(int(d / self.length * _CLOTHOID_STEPS), _CLOTHOID_STEPS - 1)
+        d0, x, y = self._knots[k]
+        dx, dy = self._piece(d0, d) if d > d0 else (0.0, 0.0)
+        h = self._heading(d)
+        f = d / self.length
+        kappa = 4.0 * self.theta / self.length * (f if f <= 0.5 else 1.0 - f)
+        return x + dx, y + dy, math.cos(h), math.sin(h), kappa
+
+    def distance(self, x: float, y: float) -> float:
+        pts = [self.at(self.length * k / 64)[:2] for k in range(65)]
+        return min(_Line(a, b).distance(x, y) if a != b else math.hypot(x - a[0], y - a[1])
+                   for a, b in zip(pts, pts[1:]))
+
+    @property
+    def peak_curvature(self) -> float:
+        return 2.0 * abs(self.theta) / self.length
+
+
+def _turn_shape(theta: float) -> tuple[float, float]:
+    """For a unit-length turn of theta from heading 0 at the origin: the distance from its
+    start to the corner (where the legs meet) and from its middle to the corner."""
+    t = _Turn((0.0, 0.0), 0.0, theta, 1.0)
+    x, y = t.at(1.0)[:2]
+    b = x - y * math.cos(theta) / math.sin(theta)
+    mx, my = t.at(0.5)[:2]
+    return b, math.hypot(mx - b, my)
 
 
 class Path:
@@ -155,14 +224,6 @@ class Path:
         if not self.segments:
             return math.hypot(x - self.point[0], y - self.point[1])
         return min(seg.distance(x, y) for seg in self.segments)
-
-
-def _turn_radius(speed: float, wp_radius: float, theta: float, room: float) -> float:
-    """Radius of a fillet turning by theta (0 < theta < pi) with ``room`` m of leg each side."""
-    half = 0.5 * theta
-    r_corner = CORNER_SHARE * wp_radius / (1.0 / math.cos(half) - 1.0)
-    r_room = room / math.tan(half)
-    return min(r_corner, r_room)
 
 
 def _start_turn(p0, heading: float, goal, speed: float):
@@ -228,19 +289,17 @@ def legs(start: tuple[float, float], waypoints: Sequence[tuple[float, float]], s
             theta = math.atan2(ux * vy - uy * vx, ux * vx + uy * vy)
             if _STRAIGHT < abs(theta) < math.pi - 1e-3:
                 room = min(len_in if i == 1 else 0.5 * len_in, len_out if i == n - 2 else 0.5 * len_out)
-                radius = _turn_radius(speed, wp_radius, abs(theta), room)
-                d = radius * math.tan(0.5 * abs(theta))
-                end = (b[0] - ux * d, b[1] - uy * d)
-                turn = 1 if theta > 0 else -1
-                center = (end[0] - uy * turn * radius, end[1] + ux * turn * radius)
-                arc = _Arc(center, radius, math.atan2(end[1] - center[1], end[0] - center[0]), turn, abs(theta))
+                to_corner, apex = _turn_shape(theta)
+                length = min(CORNER_SHARE * wp_radius / apex, room / to_corner)
+                end = (b[0] - ux * to_corner * length, b[1] - uy * to_corner * length)
+                arc = _Turn(end, math.atan2(uy, ux), theta, length)
         if math.hypot(end[0] - cursor[0], end[1] - cursor[1]) > MIN_LEG_M:
             segments.append(_Line(cursor, end))
             speeds.append(speed)
             entry.append(speed)
         if arc is not None:
             segments.append(arc)
-            speeds.append(min(speed, TURN_RATE_RAD_S * arc.radius))
+            speeds.append(min(speed, TURN_RATE_RAD_S / arc.peak_curvature))
             entry.append(speeds[-1])
             cursor = arc.at(arc.length)[:2]
         else:
@@ -310,8 +369,8 @@ class Target:
         self.lead = tx * (x - boat[0]) + ty * (y - boat[1])
         u_d = p.speed(s)
         law = u_d - K_S * self.lead  # unit-tangent gradient update law, |p_d'(s)| = 1
-        sd = min(law, max(u_d, p.top_speed), self.sd + ACCEL_M_S2 * dt)
-        if sd < 0.0 or (not p.periodic and s >= p.length):
+        sd = max(min(law, max(u_d, p.top_speed), self.sd + ACCEL_M_S2 * dt), self.sd - BRAKE_M_S2 * dt, 0.0)
+        if not p.periodic and s >= p.length:
             sd = 0.0
         self.sdd = (sd - self.sd) / dt if dt > 0.0 else 0.0
         self.s, self.sd, self.t = s, sd, t
@@ -321,6 +380,8 @@ class Target:
         s = self.s + self.sd * tau if tau > 0.0 else self.s
         x, y, tx, ty, k = self.path.at(s)
         sd, sdd = self.sd, self.sdd
+        if not self.path.periodic and s >= self.path.length:  # at the end, at rest
+            sd = sdd = 0.0
         k2 = k * sd * sd  # p_d'' s'^2: curvature times the normal (-T_y, T_x)
         return x, y, tx * sd, ty * sd, tx * sdd - ty * k2, ty * sdd + tx * k2
 

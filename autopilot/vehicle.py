@@ -344,7 +344,7 @@ class Vehicle:
             self._leg_start = here
             path = legs(here, [p for _, p in self.waypoints[self.next_wp:]], self.speed, s.wp_radius, course)
         elif self.mode == GUIDED and self.guided_target is not None or self.mode == RTL:
-            self.target = self.guided_target if self.mode == GUIDED else self.rtl_point(here)
+            self.target = self.guided_target if self.mode == GUIDED else self.rtl_point(self.state[:2])
             path = legs(here, [self.target], self.speed, s.wp_radius, course)
         elif self.mode == LOITER:
             path = loiter(here, course, 0.5 * s.loit_radius, self.speed)

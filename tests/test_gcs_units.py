@@ -14,7 +14,7 @@ import pytest
 from autopilot.gcs_link import parse_endpoint
 from autopilot.geodesy import to_global
 from autopilot.ground_station import GroundStation
-from autopilot.mission import WaypointPath
+from autopilot.guidance import ACCEL_M_S2, BRAKE_M_S2, Target, _Turn
 from autopilot.node import AutopilotNode
 from autopilot.parameters import INDEX, PARAMS, ParameterTable, markdown
 from autopilot.params import PARAM_CLASSES, BacksteppingGains, LosPidParams, RbfParams, TriggerParams, VehicleParams
@@ -57,34 +57,6 @@ def test_refused_writes_say_why_and_change_nothing(param_id, value, why):
     reason = t.set(param_id, value)
     assert why in reason and len(reason) <= 50  # fits one STATUSTEXT
     assert t.groups == before and t.refused == 1 and t.writes == 0
-
-
-# ----------------------------------------------------------------------------- mission path
-def test_waypoint_path_passes_the_points_at_rest_at_both_ends_with_true_derivatives():
-    pts = [(0.0, 0.0), (3.0, 0.0), (3.0, 4.0), (-1.0, 4.0)]
-    path = WaypointPath(pts, speed=0.25, t0=10.0)
-    assert path.knots[1] - path.knots[0] == pytest.approx(3.0 / 0.25)
-    for knot, p in zip(path.knots, pts):
-        assert path(knot)[:2] == pytest.approx(p, abs=1e-12)
-    assert path(0.0) == (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-    assert path(path.t_end + 5)[:4] == pytest.approx((-1.0, 4.0, 0.0, 0.0))
-    assert path(10.0 + 1e-9)[2:4] == pytest.approx((0.0, 0.0), abs=1e-9)
-    h = 1e-6
-    for t in (11.0, 22.0, 30.5, 41.0, path.knots[2]):
-        a, b, c = path(t - h), path(t + h), path(t)
-        for i in range(2):  # velocity and acceleration are the derivatives of position and velocity
-            assert c[2 + i] == pytest.approx((b[i] - a[i]) / (2 * h), abs=1e-6)
-            assert c[4 + i] == pytest.approx((b[2 + i] - a[2 + i]) / (2 * h), abs=1e-5)
-
-
-def test_waypoint_path_refuses_bad_input():
-    with pytest.raises(ValueError):
-        WaypointPath([], 0.2)
-    with pytest.raises(ValueError):
-        WaypointPath([(0.0, 0.0)], 0.0)
-    with pytest.raises(ValueError):
-        WaypointPath([(0.0, math.inf)], 0.2)
-    assert WaypointPath([(1.0, 2.0), (1.0, 2.0)], 0.2).points == ((1.0, 2.0),)  # duplicates merged
 
 
 # ----------------------------------------------------------------------------- through the node
@@ -157,14 +129,21 @@ def test_parameter_write_takes_effect_at_the_next_control_step():
     assert all(map(math.isfinite, loop.plant.plant.state))
 
 
-def test_hold_mode_holds_where_it_was_entered():
+def test_hold_mode_stops_braking_and_holds_where_it_stopped():
     loop = Loop()
     loop.steps(200)
     ack, = loop.send(loop.gcs.mav.command_long_encode(1, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, 1, HOLD, 0, 0, 0, 0, 0))
     assert ack.result == mavlink.MAV_RESULT_ACCEPTED
-    here = loop.node.vehicle.state[:2]  # the last sample the autopilot saw
-    loop.steps(1)
-    assert loop.node.autopilot.controller.reference(1e6) == (*here, 0.0, 0.0, 0.0, 0.0)
+    x, y, psi, u = loop.node.vehicle.state[:4]  # the last sample the autopilot saw: straight on, braking
+    ref = loop.node.vehicle.reference
+    run_on = u * u / (2 * ACCEL_M_S2)
+    assert ref.path.end == pytest.approx((x + run_on * math.cos(psi), y + run_on * math.sin(psi)))
+    speeds = [ref.sd]
+    while not ref.done and len(speeds) < 1.2 * u / ACCEL_M_S2 / 0.01:  # the profile brakes at ACCEL_M_S2
+        loop.steps(1)
+        speeds.append(ref.sd)
+    assert ref.done and max(a - b for a, b in zip(speeds, speeds[1:])) <= BRAKE_M_S2 * 0.01 * 1.0001
+    assert loop.node.autopilot.controller.reference(1e6) == pytest.approx((*ref.path.end, 0.0, 0.0, 0.0, 0.0))
     ack, = loop.send(loop.gcs.mav.command_long_encode(1, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, 1, AUTO, 0, 0, 0, 0, 0))
     loop.steps(1)
     assert loop.node.autopilot.controller.reference is loop.node.vehicle.scenario_reference  # no mission
@@ -211,8 +190,8 @@ def test_guided_goes_to_the_target_and_holds_it():
                                                           20000, -10000, 0.0, 0))
     assert ack.type == mavlink.MAV_MISSION_ACCEPTED
     ref = loop.node.vehicle.reference
-    assert isinstance(ref, WaypointPath) and ref.points[-1] == (2.0, -1.0)
-    assert ref(ref.t_end + 1.0)[:4] == (2.0, -1.0, 0.0, 0.0)
+    assert isinstance(ref, Target) and ref.path.end == pytest.approx((2.0, -1.0))
+    assert ref(1e6)[:4] == pytest.approx((2.0, -1.0, 0.0, 0.0))
     # QGC's fallback Go-to: MISSION_ITEM (float degrees), frame GLOBAL_RELATIVE_ALT, current 2
     lat, lon = to_global(1.0, 1.0, loop.ground.origin)
     ack, = loop.send(loop.gcs.mav.mission_item_encode(1, 1, 0, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
@@ -237,7 +216,7 @@ def test_reposition_enters_guided_and_goes_there():
     reposition.param2 = mavlink.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE
     ack, = loop.send(reposition)
     assert ack.result == mavlink.MAV_RESULT_ACCEPTED and loop.node.vehicle.mode == GUIDED
-    assert loop.node.vehicle.reference.points[-1] == pytest.approx((3.0, 4.0), abs=0.02)
+    assert loop.node.vehicle.reference.path.end == pytest.approx((3.0, 4.0), abs=0.02)
 
 
 # ----------------------------------------------------------------------------- bad input
@@ -317,12 +296,13 @@ def test_downloads_return_what_was_uploaded_and_progress_commands_steer_the_miss
     got, = loop.send(loop.gcs.mav.mission_request_encode(1, 1, 1, 0))  # MISSION_REQUEST -> MISSION_ITEM, in m
     assert got.get_type() == "MISSION_ITEM" and got.x == pytest.approx(3.0)
     ack, = loop.send(loop.gcs.mav.command_long_encode(1, 1, mavlink.MAV_CMD_DO_SET_MISSION_CURRENT, 0, 3, 0, 0, 0, 0, 0, 0))
-    assert ack.result == mavlink.MAV_RESULT_ACCEPTED and v.current_seq == 3 and v.reference.points[-1] == (3.0, 3.0)
-    assert len(v.reference.points) == 2  # from here straight to item 3
+    assert ack.result == mavlink.MAV_RESULT_ACCEPTED and v.current_seq == 3
+    assert v.reference.path.end == pytest.approx((3.0, 3.0))  # from here to item 3, no turn at item 1
+    assert not any(isinstance(seg, _Turn) for seg in v.reference.path.segments)
     ack, = loop.send(loop.gcs.mav.command_long_encode(1, 1, mavlink.MAV_CMD_DO_CHANGE_SPEED, 0, 1, 0.4, -1, 0, 0, 0, 0))
-    assert ack.result == mavlink.MAV_RESULT_ACCEPTED and v.reference.speed == pytest.approx(0.4)
+    assert ack.result == mavlink.MAV_RESULT_ACCEPTED and v.reference.path.top_speed == pytest.approx(0.4)
     ack, = loop.send(loop.gcs.mav.command_long_encode(1, 1, mavlink.MAV_CMD_DO_CHANGE_SPEED, 0, 1, 50.0, -1, 0, 0, 0, 0))
-    assert ack.result == mavlink.MAV_RESULT_DENIED and v.reference.speed == pytest.approx(0.4)
+    assert ack.result == mavlink.MAV_RESULT_DENIED and v.reference.path.top_speed == pytest.approx(0.4)
 
 
 def test_fence_and_rally_lists_are_stored_and_bad_ones_refused_whole():
@@ -353,7 +333,7 @@ def test_position_targets_in_guided_and_ping():
     assert loop.send(target) == [] and v.guided_target is None  # not in GUIDED: refused
     v.set_mode(GUIDED)
     loop.send(target)
-    assert v.guided_target == (2.0, -1.0) and v.reference.points[-1] == (2.0, -1.0)
+    assert v.guided_target == (2.0, -1.0) and v.reference.path.end == pytest.approx((2.0, -1.0))
     here = v.state[:2]
     loop.send(loop.gcs.mav.set_position_target_local_ned_encode(0, 1, 1, mavlink.MAV_FRAME_LOCAL_OFFSET_NED,
                                                                 0b110111111000, 1.0, 0.0, 0, 0, 0, 0, 0, 0, 0, 0, 0))

@@ -136,11 +136,11 @@ def test_mission_progress_and_rtl_at_the_end_then_hold_at_home():
     v = _vehicle(mode=HOLD)
     v.set_mission([(1, (2.0, 0.0)), (2, (2.0, 2.0))], speed=0.5, rtl_at_end=True, total=3)
     assert v.start_mission(1) and v.mode == AUTO and v.current_seq == 1
-    _fly(v, 30.0)
+    _fly(v, 120.0)
     assert list(v.reached) == [1, 2] and v.mission_state == COMPLETE
     texts = [t for _, t in v.notices]
     assert "Mission complete: 2 waypoints, RTL" in texts and "Reached home" in texts
-    assert v.mode == HOLD and v.reference(1e6)[:2] == (0.0, 0.0)
+    assert v.mode == HOLD and v.reference(1e6)[:4] == pytest.approx((0.0, 0.0, 0.0, 0.0), abs=1e-6)
 
 
 def test_rtl_goes_to_the_nearer_rally_point():
@@ -149,7 +149,7 @@ def test_rtl_goes_to_the_nearer_rally_point():
     v.rally = ((3.0, 1.0), (-9.0, 0.0))
     v.set_mode(RTL)
     assert v.target == (3.0, 1.0)
-    _fly(v, 20.0)
+    _fly(v, 60.0)
     assert v.mode == HOLD and "Reached rally point" in [t for _, t in v.notices]
 
 
