@@ -369,9 +369,9 @@ class Target:
         self.lead = tx * (x - boat[0]) + ty * (y - boat[1])
         u_d = p.speed(s)
         law = u_d - K_S * self.lead  # unit-tangent gradient update law, |p_d'(s)| = 1
-        sd = max(min(law, max(u_d, p.top_speed), self.sd + ACCEL_M_S2 * dt), self.sd - BRAKE_M_S2 * dt, 0.0)
-        if not p.periodic and s >= p.length:
-            sd = 0.0
+        # a boat ahead speeds the target up to the path's top speed, but it can always stop at the end
+        cap = p.top_speed if p.periodic else min(p.top_speed, math.sqrt(2.0 * BRAKE_M_S2 * (p.length - s)))
+        sd = min(max(min(law, self.sd + ACCEL_M_S2 * dt), self.sd - BRAKE_M_S2 * dt, 0.0), cap)
         self.sdd = (sd - self.sd) / dt if dt > 0.0 else 0.0
         self.s, self.sd, self.t = s, sd, t
 
