@@ -34,7 +34,9 @@ Control, path-following chapter)::
 clamped to ``0 <= s'`` (the target never goes back) and to ``s'_prev - BRAKE_M_S2 dt <= s'
 <= s'_prev + ACCEL_M_S2 dt`` (bounded acceleration and deceleration of the reference).
 ``e_along`` > 0 is how far the target is ahead of the boat ``p`` along the path: a boat that
-lags or stands still holds the target at most about U_d / K_S + U_d^2 / (2 BRAKE_M_S2) ahead. ``Target.update(t,
+lags or stands still holds the target at most about U_d / K_S + U_d^2 / (2 BRAKE_M_S2) ahead;
+on a bend e_along understates the lead, so farther than that (``Path.leash``) from the boat
+the target brakes whatever e_along says. ``Target.update(t,
 boat)`` advances s once per control sample, with the boat's (estimated) position;
 ``Target(t)`` is the reference ``(x_r, y_r, xd, yd, xdd, ydd)`` of ``autopilot.reference``:
 p_d(s), p_d' s', p_d' s'' + p_d'' s'^2 at that sample (extrapolated at s' for later t).
@@ -185,6 +187,8 @@ class Path:
         self.point = point  # where a path of no length stands
         self.heading = heading
         self.top_speed = max(self.speeds, default=0.0)
+        # farther than this from the boat the target brakes: the lead a still boat allows on a line
+        self.leash = self.top_speed / K_S + self.top_speed ** 2 / (2.0 * BRAKE_M_S2)
 
     @property
     def end(self) -> tuple[float, float]:
@@ -369,9 +373,14 @@ class Target:
         self.lead = tx * (x - boat[0]) + ty * (y - boat[1])
         u_d = p.speed(s)
         law = u_d - K_S * self.lead  # unit-tangent gradient update law, |p_d'(s)| = 1
-        # a boat ahead speeds the target up to the path's top speed, but it can always stop at the end
-        cap = p.top_speed if p.periodic else min(p.top_speed, math.sqrt(2.0 * BRAKE_M_S2 * (p.length - s)))
-        sd = min(max(min(law, self.sd + ACCEL_M_S2 * dt), self.sd - BRAKE_M_S2 * dt, 0.0), cap)
+        if math.hypot(x - boat[0], y - boat[1]) > p.leash:  # the leash: on a bend e_along understates the lead
+            law = min(law, 0.0)
+        # a boat ahead speeds the target up to the path's top speed, and it can always stop at the
+        # end; faster than that (entered faster) it brakes at BRAKE_M_S2
+        cap = p.top_speed if p.periodic else min(p.top_speed, math.sqrt(2.0 * ACCEL_M_S2 * (p.length - s)))
+        sd = max(min(law, self.sd + ACCEL_M_S2 * dt, cap), self.sd - BRAKE_M_S2 * dt, 0.0)
+        if not p.periodic and s >= p.length:
+            sd = 0.0
         self.sdd = (sd - self.sd) / dt if dt > 0.0 else 0.0
         self.s, self.sd, self.t = s, sd, t
 

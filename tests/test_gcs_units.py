@@ -15,14 +15,13 @@ from autopilot.gcs_link import parse_endpoint
 from autopilot.geodesy import to_global
 from autopilot.ground_station import GroundStation
 from autopilot.guidance import ACCEL_M_S2, BRAKE_M_S2, Target, _Turn
-from autopilot.node import AutopilotNode
 from autopilot.parameters import INDEX, PARAMS, ParameterTable, markdown
 from autopilot.params import PARAM_CLASSES, BacksteppingGains, LosPidParams, RbfParams, TriggerParams, VehicleParams
 from autopilot.telemetry import DEFAULT_RATES_HZ, Streams
 from autopilot.vehicle import AUTO, GUIDED, HOLD, RTL
-from bridge.link.transport import MemoryLink
+from bridge.missions import Rig
 from bridge.scenario import load
-from bridge.link.wire import Codec, mavlink, read_setpoint
+from bridge.link.wire import mavlink
 from plant_sim.node import PlantNode
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -60,34 +59,25 @@ def test_refused_writes_say_why_and_change_nothing(param_id, value, why):
 
 
 # ----------------------------------------------------------------------------- through the node
-class Loop:
-    """Plant and autopilot nodes in one process over a MemoryLink, plus a ground station
-    whose frames are real MAVLink from a pymavlink-style codec."""
+class Loop(Rig):
+    """The paper's plant and autopilot in one process (``bridge.missions.Rig``), starting in
+    AUTO on the scenario's reference, with a ground station at (63, 10) streaming at the
+    default rates."""
 
     def __init__(self, **vehicle):
-        sc = load("paper")
-        self.plant = PlantNode(sc)
-        self.node = AutopilotNode(sc, "paper", lockstep=False)
+        super().__init__(load("paper"), mode=AUTO)
         for k, v in vehicle.items():
-            setattr(self.node.vehicle, k, v)
+            setattr(self.vehicle, k, v)
         self.ground = GroundStation(self.node, (63.0, 10.0), DEFAULT_RATES_HZ)
-        self.gcs = Codec(255, 190)
-        self.plant_end, self.ap_end = MemoryLink.pair()
-        self.applied: list[tuple[float, float]] = []
 
     def steps(self, n: int) -> None:
         for _ in range(n):
-            self.plant_end.send(self.plant.telemetry())
-            replies = self.node.handle(self.ap_end.recv())
-            if replies:
-                self.ap_end.send(b"".join(replies))
-            while (d := self.plant_end.recv()) is not None:
-                for m in self.plant.codec.decode(d):
-                    if m.get_type() == "HIL_ACTUATOR_CONTROLS":
-                        sp = read_setpoint(m, self.plant.scale_u, self.plant.scale_r)
-                        self.applied.append((sp.phi_u, sp.phi_r))
-                self.plant.handle(d)
-            self.plant.advance()
+            self.step()
+
+    @property
+    def applied(self) -> list[tuple[float, float]]:
+        """(phi_u, phi_r) of every set-point the plant applied."""
+        return [(row[2], row[3]) for row in self.plant.setpoints.rows]
 
     def send(self, msg) -> list:
         """What the station hears back: its replies, then what every station hears (a new parameter value)."""

@@ -122,3 +122,107 @@ def test_returns_plain_floats():
     for ref in (Circle(5.0, 0.3), Sinusoid(1.0, 10.0, 0.3), FigureEight(3.0, 60.0), StraightLine()):
         out = ref(1.5)
         assert len(out) == 6 and all(type(v) is float for v in out)
+
+
+# ----------------------------------------------------------------------------- paths and the virtual target
+from autopilot.guidance import ACCEL_M_S2, BRAKE_M_S2, CORNER_SHARE, Target, legs, loiter, stop  # noqa: E402
+
+points = st.lists(st.tuples(st.floats(-20.0, 20.0, **finite), st.floats(-20.0, 20.0, **finite)), min_size=1, max_size=6)
+headings = st.one_of(st.none(), st.floats(-math.pi, math.pi, **finite))
+
+
+def _junctions(path):
+    for prev, seg, j in zip(path.segments, path.segments[1:], range(1, len(path.segments))):
+        yield prev.at(prev.length), seg.at(0.0), j
+
+
+@settings(max_examples=100, deadline=None)
+@given(start=coords, waypoints=points, heading=headings, speed=st.floats(0.05, 1.0), wp_radius=st.floats(0.1, 2.0))
+def test_a_path_is_c1_or_stops_where_it_reverses(start, waypoints, heading, speed, wp_radius):
+    path = legs(start, waypoints, speed, wp_radius, heading)
+    for (x0, y0, tx0, ty0, _), (x1, y1, tx1, ty1, _), j in _junctions(path):
+        assert math.hypot(x1 - x0, y1 - y0) < 1e-6  # C0 everywhere
+        assert math.hypot(tx1 - tx0, ty1 - ty0) < 1e-6 or path.entry[j] == 0.0  # C1, or entered at rest
+    assert path.end == pytest.approx(waypoints[-1], abs=1e-6) or path.length == 0.0
+    if heading is not None and path.segments:  # leaves the start along the heading
+        tx, ty = path.at(0.0)[2:4]
+        assert math.hypot(tx - math.cos(heading), ty - math.sin(heading)) < 1e-9
+
+
+@settings(max_examples=100, deadline=None)
+@given(waypoints=st.lists(st.tuples(st.floats(-10.0, 10.0), st.floats(-10.0, 10.0)), min_size=2, max_size=5),
+       wp_radius=st.floats(0.1, 2.0))
+def test_every_corner_is_passed_within_its_share_of_the_acceptance_radius(waypoints, wp_radius):
+    assume_distinct = all(math.dist(p, q) > 0.5 for p, q in zip(waypoints, waypoints[1:]))
+    path = legs(waypoints[0], waypoints[1:], 0.2, wp_radius)
+    if assume_distinct:
+        for corner in waypoints[1:]:
+            assert path.distance(*corner) <= CORNER_SHARE * wp_radius + 1e-6
+
+
+@settings(max_examples=100, deadline=None)
+@given(waypoints=points, heading=headings, s=st.floats(0.0, 1.0))
+def test_the_tangent_and_curvature_are_the_derivatives_of_the_path(waypoints, heading, s):
+    path = legs((0.0, 0.0), waypoints, 0.3, 0.5, heading)
+    if path.length < 1e-3:
+        return
+    d = s * path.length
+    if any(abs(d - start) < 1e-4 for start in (*path.starts, path.length)):
+        return  # derivatives at a junction are one-sided
+    h = 1e-6
+    xm, ym, txm, tym, _ = path.at(d - h)
+    xp, yp, txp, typ, _ = path.at(d + h)
+    _, _, tx, ty, k = path.at(d)
+    assert (xp - xm) / (2 * h) == pytest.approx(tx, abs=1e-5) and (yp - ym) / (2 * h) == pytest.approx(ty, abs=1e-5)
+    assert (txp - txm) / (2 * h) == pytest.approx(-k * ty, abs=1e-3 * (1 + abs(k)))
+    assert (typ - tym) / (2 * h) == pytest.approx(k * tx, abs=1e-3 * (1 + abs(k)))
+
+
+@settings(max_examples=40, deadline=None)
+@given(waypoints=points, heading=headings, boat=st.tuples(st.floats(-3.0, 3.0), st.floats(-3.0, 3.0)),
+       speed=st.floats(0.05, 0.5), entry=st.floats(0.0, 1.0))
+def test_the_target_only_goes_forward_and_waits_for_a_boat_that_stands_still(waypoints, heading, boat, speed, entry):
+    """s' >= 0, bounded acceleration and braking; with the boat still, the target never gets
+    more than its leash and a braking distance from it, and stops."""
+    path = legs((0.0, 0.0), waypoints, speed, 0.5, heading)
+    entry *= min(speed, math.sqrt(BRAKE_M_S2 * path.length))  # a path long enough to brake on
+    target = Target(path, 0.0, entry)
+    dt, s_prev, sd_prev = 0.1, 0.0, target.sd
+    bound = max(math.dist(boat, (0.0, 0.0)), path.leash) + max(speed, entry) ** 2 / (2 * BRAKE_M_S2) + speed * dt
+    for k in range(1, 3000):
+        target.update(k * dt, boat)
+        assert target.s >= s_prev and target.sd >= 0.0
+        end = path.length - target.s < 2 * sd_prev * dt  # the last steps of the braking profile
+        assert -BRAKE_M_S2 * dt * 1.0001 <= target.sd - sd_prev or end
+        assert target.sd - sd_prev <= ACCEL_M_S2 * dt * 1.0001
+        assert math.dist(target(k * dt)[:2], boat) <= bound + 1e-6
+        s_prev, sd_prev = target.s, target.sd
+        if target.sd < 1e-3 and k > 10:
+            break
+    assert target.sd < 1e-3  # it stopped and waits
+
+
+@settings(max_examples=60, deadline=None)
+@given(start=coords, heading=st.floats(-math.pi, math.pi), speed=st.floats(0.0, 1.0))
+def test_hold_runs_on_straight_and_stops_at_the_braking_distance(start, heading, speed):
+    path = stop(start, heading, speed)
+    target = Target(path, 0.0, speed)
+    x, y = start
+    for k in range(1, 100000):
+        x, y = target(k * 0.01)[:2]
+        target.update(k * 0.01, (x, y))  # a boat exactly on it
+        if target.done:
+            break
+    run = math.dist(start, target(1e9)[:2])
+    assert target.done and run == pytest.approx(speed ** 2 / (2 * ACCEL_M_S2), abs=1e-6)
+    assert target(1e9)[2:] == (0.0, 0.0, 0.0, 0.0)
+
+
+@given(start=coords, heading=st.floats(-math.pi, math.pi), radius=st.floats(0.2, 10.0), s=st.floats(0.0, 100.0))
+def test_the_loiter_circle_passes_the_entry_point_along_its_course_and_stays_at_its_radius(start, heading, radius, s):
+    path = loiter(start, heading, radius, 0.2)
+    x0, y0, tx, ty, _ = path.at(0.0)
+    assert math.dist((x0, y0), start) < 1e-9 and math.hypot(tx - math.cos(heading), ty - math.sin(heading)) < 1e-9
+    x, y = path.at(s)[:2]
+    assert math.dist((x, y), path.point) == pytest.approx(radius)
+    assert path.speed(s) == pytest.approx(min(0.2, 0.3 * radius))
