@@ -5,9 +5,9 @@ speed and LOITER, on a scenario's plant (``paper``, ``cs2-hil``).
 A ``Rig`` is the plant and autopilot nodes joined by a MemoryLink (the frames UDP would
 carry; the autopilot sees the boat only through them, estimated on cs2-hil) plus the
 autopilot's ground station, fed real MAVLink frames. ``python -m bridge.missions [--out
-DIR]`` runs every case and writes ``missions.json`` (per run: the mission figures and the
+DIR]`` runs every case and writes ``metrics.json`` (per run: the mode's figures and the
 per-mode metrics of ``bridge.results``) and ``missions.png`` (path flown against the legs);
-docs/ground-station.md has the numbers.
+docs/ground-station.md has the numbers (``docs/figures/missions/``).
 """
 from __future__ import annotations
 
@@ -179,25 +179,32 @@ def guided(scenario: Scenario, rate_hz: float | None, goal=(3.0, 2.0), t_max: fl
 
 
 def hold_at_speed(scenario: Scenario, speed: float = 0.3, hold_s: float = 60.0) -> dict:
-    """Along a long straight mission at ``speed``, HOLD after 20 s: distance run on, and how
-    far the boat stays from where it stopped."""
+    """Along a long straight mission at ``speed``, HOLD after 40 s: how far the boat runs on,
+    how far past the hold point it goes, and how close it stays once the target has stopped."""
     rig = Rig(scenario, 0.0)
     rig.ready()
     v = rig.vehicle
     v.set_mission([(1, (50.0, 0.0))], speed=speed)
     v.start_mission(1)
-    rig.run(lambda: False, 20.0)
+    rig.run(lambda: False, 40.0)
     x0, y0 = rig.position
     u0 = rig.plant.plant.state[3]
     v.set_mode(HOLD)
-    hold = v.reference.path.end
-    err: list[float] = []
-    rig.run(lambda: False, hold_s, lambda: err.append(math.hypot(rig.position[0] - hold[0],
-                                                                  rig.position[1] - hold[1])))
-    settle = err[len(err) // 2:]
-    return {"entry_speed_m_s": u0, "stop_distance_m": math.hypot(hold[0] - x0, hold[1] - y0),
-            "max_distance_from_hold_m": float(max(err)), "rms_distance_second_half_m": float(np.sqrt(np.mean(
-                np.square(settle)))), "modes": rig.modes()}
+    target: Target = v.reference
+    hold = target.path.end
+    past: list[float] = []
+    held: list[float] = []
+
+    def watch():
+        x, y = rig.position
+        past.append(x - hold[0])  # the course is North
+        if target.done:
+            held.append(math.hypot(x - hold[0], y - hold[1]))
+
+    rig.run(lambda: False, hold_s, watch)
+    return {"entry_speed_m_s": u0, "hold_point_run_on_m": math.hypot(hold[0] - x0, hold[1] - y0),
+            "max_past_hold_point_m": max(0.0, max(past)), "rms_from_hold_point_m": float(np.sqrt(np.mean(
+                np.square(held)))), "max_from_hold_point_stopped_m": float(max(held)), "modes": rig.modes()}
 
 
 def loiter(scenario: Scenario, duration: float = 120.0) -> tuple[dict, np.ndarray]:
@@ -242,10 +249,18 @@ def main(argv=None) -> int:
         streams = [guided(sc, hz) for hz in STREAM_HZ]
         hold = hold_at_speed(sc)
         loit, _ = loiter(sc)
-        report[name] = {"square": runs, "guided_once": once, "guided_streamed": streams, "hold": hold, "loiter": loit}
-        print(name, "guided", once["time_s"], [s["time_s"] for s in streams], "hold", hold["stop_distance_m"],
-              hold["max_distance_from_hold_m"], "loiter", loit["share_within"], flush=True)
-    (args.out / "missions.json").write_text(json.dumps(report, indent=1))
+        summary = {"worst_rms_cross_track_m": max(r["rms_cross_track_m"] for r in runs),
+                   "worst_max_cross_track_m": max(r["max_cross_track_m"] for r in runs),
+                   "worst_time_over_legs_time": max(r["time_over_legs_time"] for r in runs),
+                   "worst_time_over_path_time": max(r["time_over_path_time"] for r in runs),
+                   "worst_corner_m": max(max(r["corner_closest_m"]) for r in runs),
+                   "streamed_over_once_time": [s["time_s"] / once["time_s"] if s["reached"] and once["reached"]
+                                               else None for s in streams]}
+        report[name] = {"summary": summary, "square": runs, "guided_once": once, "guided_streamed": streams,
+                        "hold": hold, "loiter": loit}
+        print(name, summary, "hold", {k: v for k, v in hold.items() if k != "modes"},
+              "loiter", {k: v for k, v in loit.items() if k != "modes"}, flush=True)
+    (args.out / "metrics.json").write_text(json.dumps(report, indent=1) + "\n")
     _figure(tracks, args.out / "missions.png")
     return 0
 

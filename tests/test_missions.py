@@ -1,0 +1,81 @@
+"""The operator's modes flown in process on the paper's plant (``bridge.missions.Rig``: plant
+and autopilot nodes over a MemoryLink, the ground station fed real frames): a square mission
+from a boat facing away from it, guided targets streamed and changed, LOITER. Short runs;
+the full measurement (8 headings, cs2-hil) is ``python -m bridge.missions``."""
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from autopilot.guidance import Target
+from autopilot.vehicle import GUIDED, HOLD, LOITER
+from bridge.missions import Rig, guided, loiter, square
+from bridge.scenario import load
+
+
+@pytest.fixture(scope="module")
+def paper():
+    return load("paper")
+
+
+def test_a_square_mission_from_a_boat_facing_away_passes_every_corner_in_time(paper):
+    fig, track, legs = square(paper, 135)
+    assert fig["complete"] and fig["corners_within_radius"]
+    assert fig["time_over_path_time"] <= 1.5  # measured 1.33 (docs/ground-station.md)
+    assert fig["max_cross_track_m"] <= 0.4  # measured 0.27 after the first leg is captured
+    assert fig["modes"]["AUTO mission"]["samples"] > 0 and fig["modes"]["HOLD"]["samples"] > 0
+    assert math.dist(track[-1], legs[-1]) < 0.5
+
+
+def test_a_streamed_guided_target_is_flown_as_one_sent_once(paper):
+    once, streamed = guided(paper, None, t_max=40.0), guided(paper, 50.0, t_max=40.0)
+    assert once["reached"] and streamed["reached"]
+    assert streamed["time_s"] <= 1.2 * once["time_s"]
+
+
+def test_a_new_target_continues_from_the_virtual_target_and_a_repeated_one_changes_nothing(paper):
+    rig = Rig(paper, 0.0, mode=GUIDED)
+    rig.ready()
+    rig.position_target(4.0, 0.0)
+    rig.run(lambda: False, 15.0)
+    v = rig.vehicle
+    first = v.reference
+    for _ in range(5):  # the same target again, as a stream sends it
+        rig.position_target(4.0, 0.0)
+        rig.step()
+    assert v.reference is first and first.sd > 0.1
+    before = first(v.t)
+    rig.position_target(4.0, 3.0)  # a new one, between two samples
+    after = v.reference
+    assert after is not first and after.path.end == pytest.approx((4.0, 3.0))
+    assert after(v.t)[:4] == pytest.approx(before[:4], abs=1e-9)  # same place and velocity: no restart
+    rig.run(lambda: after.done, 60.0)
+    assert after.done and math.dist(rig.position, (4.0, 3.0)) < 0.3
+
+
+def test_hold_after_guided_stops_on_the_virtual_targets_course(paper):
+    rig = Rig(paper, 0.0, mode=GUIDED)
+    rig.ready()
+    rig.position_target(10.0, 0.0)
+    rig.run(lambda: False, 15.0)
+    v = rig.vehicle
+    x, y, course = v.reference.course()
+    speed = v.reference.sd
+    v.set_mode(HOLD)
+    hold = v.reference
+    assert isinstance(hold, Target) and hold.sd == speed
+    end = hold.path.end
+    assert math.atan2(end[1] - y, end[0] - x) == pytest.approx(course, abs=1e-9)
+    assert v.set_mode(HOLD) and v.reference is hold  # entering the mode it is in changes nothing
+
+
+def test_loiter_keeps_the_boat_within_loit_radius(paper):
+    fig, track = loiter(paper, duration=60.0)
+    assert fig["share_within"] >= 0.95 and fig["max_distance_m"] <= fig["loit_radius_m"] + 0.1
+    assert fig["modes"]["LOITER"]["samples"] == len(track)
+    rig = Rig(paper, 0.0)
+    rig.ready()
+    rig.vehicle.set_mode(LOITER)
+    assert math.dist(rig.vehicle.loiter_point, rig.position) == pytest.approx(0.5 * rig.vehicle.settings.loit_radius,
+                                                                              abs=0.01)
