@@ -56,6 +56,7 @@ ACCEL_M_S2 = 0.04  # the target's speed changes at most this fast: cs2-hil's rev
 BRAKE_M_S2 = 2.0 * ACCEL_M_S2  # ... and slows at most this fast, when it waits for the boat
 CORNER_SHARE = 0.9  # a turn passes within this share of WP_RADIUS of its corner
 K_S = 0.5  # 1/s: along-path gain of the update law; a still boat holds the target U_d/K_S ahead
+DT_MAX_S = 0.1  # s: the longest step s is advanced over
 MIN_LEG_M = 1e-6  # shorter legs (repeated waypoints) are merged
 _STRAIGHT = 1e-6  # rad: turns smaller than this are none
 
@@ -365,6 +366,8 @@ class Target:
         dt = t - self.t
         if not dt > 0.0:
             dt = 0.0
+        elif dt > DT_MAX_S:  # after a gap (disarmed, MANUAL, no estimate) the target does not jump
+            dt = DT_MAX_S
         p = self.path
         s = self.s + self.sd * dt
         if not p.periodic:

@@ -226,3 +226,11 @@ def test_the_loiter_circle_passes_the_entry_point_along_its_course_and_stays_at_
     x, y = path.at(s)[:2]
     assert math.dist((x, y), path.point) == pytest.approx(radius)
     assert path.speed(s) == pytest.approx(min(0.2, 0.3 * radius))
+
+
+def test_after_a_gap_in_the_samples_the_target_moves_on_by_at_most_one_short_step():
+    target = Target(legs((0.0, 0.0), [(10.0, 0.0)], 0.2, 0.5), 0.0, 0.2)
+    target.update(0.01, (0.0, 0.0))
+    s = target.s
+    target.update(600.0, (0.0, 0.0))  # ten minutes disarmed
+    assert 0.0 < target.s - s <= 0.2 * 0.1 + 1e-12
