@@ -36,8 +36,8 @@ clamped to ``0 <= s'`` (the target never goes back) and to ``s'_prev - BRAKE_M_S
 ``e_along`` > 0 is how far the target is ahead of the boat ``p`` along the path: a boat that
 lags or stands still holds the target at most about U_d / K_S + U_d^2 / (2 BRAKE_M_S2) ahead;
 on a bend e_along understates the lead, so farther than that (``Path.leash``) from the boat
-the target brakes whatever e_along says. ``Target.update(t,
-boat)`` advances s once per control sample, with the boat's (estimated) position;
+the target brakes whatever e_along says. ``Target.update(t, boat)`` advances s once per
+control sample (explicit Euler, steps of at most DT_MAX_S), with the boat's (estimated) position;
 ``Target(t)`` is the reference ``(x_r, y_r, xd, yd, xdd, ydd)`` of ``autopilot.reference``:
 p_d(s), p_d' s', p_d' s'' + p_d'' s'^2 at that sample (extrapolated at s' for later t).
 """
@@ -48,7 +48,8 @@ from typing import Sequence
 
 from autopilot.reference import RefSample
 
-__all__ = ["Path", "Target", "legs", "stop", "loiter", "TURN_RATE_RAD_S", "ACCEL_M_S2", "BRAKE_M_S2", "K_S", "CORNER_SHARE"]
+__all__ = ["Path", "Target", "legs", "stop", "loiter", "TURN_RATE_RAD_S", "ACCEL_M_S2", "BRAKE_M_S2", "K_S",
+           "CORNER_SHARE"]
 
 TURN_RATE_RAD_S = 0.3  # the most yaw rate a turn asks of the boat: the law's r* clamp (BS_R_STAR_MAX)
 ACCEL_M_S2 = 0.04  # the target's speed changes at most this fast: cs2-hil's reverse thrust (1 N on
@@ -115,11 +116,12 @@ class _Turn:
     2 theta / L at mid-turn and back to 0, turning the heading from h0 by theta over L
     (so the reference's yaw rate ramps instead of stepping). Position by 3-point
     Gauss-Legendre over _CLOTHOID_STEPS tabulated pieces (exact at the table's knots)."""
-    __slots__ = ("x0", "y0", "h0", "theta", "length", "_knots")
+    __slots__ = ("x0", "y0", "h0", "theta", "length", "_knots", "_chords")
 
     def __init__(self, p0, h0: float, theta: float, length: float):
         self.x0, self.y0 = p0
         self.h0, self.theta, self.length = h0, theta, length
+        self._chords = None
         self._knots = [(0.0, self.x0, self.y0)]
         step = length / _CLOTHOID_STEPS
         for k in range(_CLOTHOID_STEPS):
@@ -150,9 +152,11 @@ class _Turn:
         return x + dx, y + dy, math.cos(h), math.sin(h), kappa
 
     def distance(self, x: float, y: float) -> float:
-        pts = [self.at(self.length * k / 64)[:2] for k in range(65)]
-        return min(_Line(a, b).distance(x, y) if a != b else math.hypot(x - a[0], y - a[1])
-                   for a, b in zip(pts, pts[1:]))
+        """To the nearest of 64 chords (within 3e-4 of the curve for L = 2.5 m, 90 deg)."""
+        if self._chords is None:
+            pts = [self.at(self.length * k / 64)[:2] for k in range(65)]
+            self._chords = [_Line(a, b) for a, b in zip(pts, pts[1:])]
+        return min(chord.distance(x, y) for chord in self._chords)
 
     @property
     def peak_curvature(self) -> float:
@@ -281,7 +285,7 @@ def legs(start: tuple[float, float], waypoints: Sequence[tuple[float, float]], s
         else:
             pts.pop(0)
             pts[0] = leave
-    # legs and fillets: each turn may use half of a leg it shares with another turn, all of
+    # legs and turns: each turn may use half of a leg it shares with another turn, all of
     # the first and the last leg; cursor is where the next line starts
     cursor, n = pts[0], len(pts)
     for i in range(1, n):
