@@ -1,10 +1,11 @@
 """A pymavlink ground station against the real boat (msv-autopilot and msv-plant on
 loopback, lockstep): it sees a surface boat, reads and writes parameters, commands,
-switches modes, and uploads a mission that the boat then tracks."""
+switches modes, uploads a mission that the boat then tracks, and streams a guided target."""
 from __future__ import annotations
 
 import json
 import math
+import time
 
 from autopilot.geodesy import to_global
 from autopilot.gcs_service import DEFAULT_ORIGIN
@@ -92,6 +93,21 @@ def test_pymavlink_ground_station_flies_a_mission(tmp_path):
         pos = wait_for(conn, "LOCAL_POSITION_NED",
                        lambda m: math.hypot(m.x - end[0], m.y - end[1]) < ARRIVAL_BOUND_M, timeout=120)
         assert math.hypot(pos.x - here.x, pos.y - here.y) > 3.0  # it went somewhere
+
+        # a GUIDED target streamed as a companion computer does (the same one at up to 20 Hz):
+        # flown as one target sent once, reached
+        conn.set_mode("GUIDED")
+        wait_for(conn, "HEARTBEAT", lambda m: m.custom_mode == 15)
+        goal = (end[0] + 1.5, end[1])
+        deadline, reached = time.monotonic() + 60, None
+        while reached is None and time.monotonic() < deadline:
+            conn.mav.set_position_target_local_ned_send(0, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, 0b110111111000,
+                                                        *goal, 0, 0, 0, 0, 0, 0, 0, 0, 0)
+            reached = conn.recv_match(type="STATUSTEXT", condition="STATUSTEXT.text=='Reached guided target'",
+                                      blocking=True, timeout=0.05)  # paces the stream at 20 Hz
+        assert reached is not None
+        wait_for(conn, "LOCAL_POSITION_NED", lambda m: math.hypot(m.x - goal[0], m.y - goal[1]) < ARRIVAL_BOUND_M,
+                 timeout=60)
         assert command(conn, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0).result == mavlink.MAV_RESULT_ACCEPTED
         wait_for(conn, "HEARTBEAT", lambda m: not m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
         ap.stop()
