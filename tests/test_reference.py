@@ -144,9 +144,10 @@ def test_a_path_is_c1_or_stops_where_it_reverses(start, waypoints, heading, spee
         assert math.hypot(x1 - x0, y1 - y0) < 1e-6  # C0 everywhere
         assert math.hypot(tx1 - tx0, ty1 - ty0) < 1e-6 or path.entry[j] == 0.0  # C1, or entered at rest
     assert path.end == pytest.approx(waypoints[-1], abs=1e-6) or path.length == 0.0
-    if heading is not None and path.segments:  # leaves the start along the heading
+    if heading is not None and path.segments:  # leaves the start along the heading (a turn below 1 mrad: none)
         tx, ty = path.at(0.0)[2:4]
-        assert math.hypot(tx - math.cos(heading), ty - math.sin(heading)) < 1e-9
+        assert abs(math.atan2(math.cos(heading) * ty - math.sin(heading) * tx,
+                              math.cos(heading) * tx + math.sin(heading) * ty)) <= 1e-3 + 1e-12
 
 
 @settings(max_examples=100, deadline=None)
