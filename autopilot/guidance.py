@@ -16,7 +16,8 @@ overshoot on a 3 m square; the clothoid pair 0.14 m). Its length L is the longes
 where it would ask more than ``TURN_RATE_RAD_S`` (the boat's turning ability: the law's
 clamp of r*) the path slows to ``TURN_RATE_RAD_S / curvature``. A path that starts moving
 along a heading (``legs(..., heading)``) begins with a circular turn of radius U /
-TURN_RATE_RAD_S (less if the first waypoint is closer) from that heading onto its first leg
+TURN_RATE_RAD_S (at most half the radius that would reach the first waypoint) from that
+heading onto its first leg
 (a Dubins circle-straight start), so a boat facing away from its first leg is given a turn
 it can fly, not a leg behind it.
 
@@ -247,8 +248,8 @@ def _start_turn(p0, heading: float, goal, speed: float):
     nx, ny = -hy * turn, hx * turn  # unit normal towards the centre
     side = gx * nx + gy * ny
     radius = speed / TURN_RATE_RAD_S
-    if side > 0.0:  # a circle through p0 tangent to heading passes through goal at this radius
-        radius = min(radius, (gx * gx + gy * gy) / (2.0 * side))
+    if side > 0.0:  # the circle through p0 tangent to heading through the goal has radius |g|^2/(2 side):
+        radius = min(radius, 0.25 * (gx * gx + gy * gy) / side)  # half that leaves a leg to the goal
     cx, cy = p0[0] + radius * nx, p0[1] + radius * ny
     dist = math.hypot(goal[0] - cx, goal[1] - cy)
     a0 = math.atan2(p0[1] - cy, p0[0] - cx)
@@ -280,11 +281,7 @@ def legs(start: tuple[float, float], waypoints: Sequence[tuple[float, float]], s
         segments.append(arc)
         speeds.append(min(speed, TURN_RATE_RAD_S * arc.radius))
         entry.append(speeds[-1])
-        if math.hypot(pts[1][0] - leave[0], pts[1][1] - leave[1]) > MIN_LEG_M:
-            pts[0] = leave
-        else:
-            pts.pop(0)
-            pts[0] = leave
+        pts[0] = leave
     # legs and turns: each turn may use half of a leg it shares with another turn, all of
     # the first and the last leg; cursor is where the next line starts
     cursor, n = pts[0], len(pts)

@@ -143,7 +143,7 @@ def test_a_path_is_c1_or_stops_where_it_reverses(start, waypoints, heading, spee
     for (x0, y0, tx0, ty0, _), (x1, y1, tx1, ty1, _), j in _junctions(path):
         assert math.hypot(x1 - x0, y1 - y0) < 1e-6  # C0 everywhere
         assert math.hypot(tx1 - tx0, ty1 - ty0) < 1e-6 or path.entry[j] == 0.0  # C1, or entered at rest
-    assert path.end == pytest.approx(waypoints[-1], abs=1e-6) or path.length == 0.0
+    assert path.end == pytest.approx(waypoints[-1], abs=2e-6) or path.length == 0.0  # (merged within 1e-6)
     if heading is not None and path.segments:  # leaves the start along the heading (a turn below 1 mrad: none)
         tx, ty = path.at(0.0)[2:4]
         assert abs(math.atan2(math.cos(heading) * ty - math.sin(heading) * tx,
