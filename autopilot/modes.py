@@ -4,5 +4,5 @@ says what each mode does) and the wire format (`bridge.link.wire`, which names t
 telemetry)."""
 from __future__ import annotations
 
-MANUAL, HOLD, AUTO, RTL, GUIDED = 0, 4, 10, 11, 15
-MODE_NAMES = {MANUAL: "MANUAL", HOLD: "HOLD", AUTO: "AUTO", RTL: "RTL", GUIDED: "GUIDED"}
+MANUAL, HOLD, LOITER, AUTO, RTL, GUIDED = 0, 4, 5, 10, 11, 15
+MODE_NAMES = {MANUAL: "MANUAL", HOLD: "HOLD", LOITER: "LOITER", AUTO: "AUTO", RTL: "RTL", GUIDED: "GUIDED"}

@@ -14,16 +14,15 @@ import pytest
 from autopilot.gcs_link import parse_endpoint
 from autopilot.geodesy import to_global
 from autopilot.ground_station import GroundStation
-from autopilot.mission import WaypointPath
-from autopilot.node import AutopilotNode
+from autopilot.guidance import ACCEL_M_S2, BRAKE_M_S2, Target, _Turn
 from autopilot.parameters import INDEX, PARAMS, ParameterTable, markdown
 from autopilot.params import (PARAM_CLASSES, WIRE_TYPES, BacksteppingGains, CompatParams, LosPidParams, RbfParams, TriggerParams,
                               VehicleParams)
 from autopilot.telemetry import DEFAULT_RATES_HZ, Streams
 from autopilot.vehicle import AUTO, GUIDED, HOLD, MODE_NAMES, RTL
-from bridge.link.transport import MemoryLink
+from bridge.missions import Rig
 from bridge.scenario import load
-from bridge.link.wire import Codec, mavlink, read_setpoint
+from bridge.link.wire import mavlink
 from plant_sim.node import PlantNode
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -60,63 +59,26 @@ def test_refused_writes_say_why_and_change_nothing(param_id, value, why):
     assert t.groups == before and t.refused == 1 and t.writes == 0
 
 
-# ----------------------------------------------------------------------------- mission path
-def test_waypoint_path_passes_the_points_at_rest_at_both_ends_with_true_derivatives():
-    pts = [(0.0, 0.0), (3.0, 0.0), (3.0, 4.0), (-1.0, 4.0)]
-    path = WaypointPath(pts, speed=0.25, t0=10.0)
-    assert path.knots[1] - path.knots[0] == pytest.approx(3.0 / 0.25)
-    for knot, p in zip(path.knots, pts):
-        assert path(knot)[:2] == pytest.approx(p, abs=1e-12)
-    assert path(0.0) == (0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-    assert path(path.t_end + 5)[:4] == pytest.approx((-1.0, 4.0, 0.0, 0.0))
-    assert path(10.0 + 1e-9)[2:4] == pytest.approx((0.0, 0.0), abs=1e-9)
-    h = 1e-6
-    for t in (11.0, 22.0, 30.5, 41.0, path.knots[2]):
-        a, b, c = path(t - h), path(t + h), path(t)
-        for i in range(2):  # velocity and acceleration are the derivatives of position and velocity
-            assert c[2 + i] == pytest.approx((b[i] - a[i]) / (2 * h), abs=1e-6)
-            assert c[4 + i] == pytest.approx((b[2 + i] - a[2 + i]) / (2 * h), abs=1e-5)
-
-
-def test_waypoint_path_refuses_bad_input():
-    with pytest.raises(ValueError):
-        WaypointPath([], 0.2)
-    with pytest.raises(ValueError):
-        WaypointPath([(0.0, 0.0)], 0.0)
-    with pytest.raises(ValueError):
-        WaypointPath([(0.0, math.inf)], 0.2)
-    assert WaypointPath([(1.0, 2.0), (1.0, 2.0)], 0.2).points == ((1.0, 2.0),)  # duplicates merged
-
-
 # ----------------------------------------------------------------------------- through the node
-class Loop:
-    """Plant and autopilot nodes in one process over a MemoryLink, plus a ground station
-    whose frames are real MAVLink from a pymavlink-style codec."""
+class Loop(Rig):
+    """The paper's plant and autopilot in one process (``bridge.missions.Rig``), starting in
+    AUTO on the scenario's reference, with a ground station at (63, 10) streaming at the
+    default rates."""
 
     def __init__(self, **vehicle):
-        sc = load("paper")
-        self.plant = PlantNode(sc)
-        self.node = AutopilotNode(sc, "paper", lockstep=False)
+        super().__init__(load("paper"), mode=AUTO)
         for k, v in vehicle.items():
-            setattr(self.node.vehicle, k, v)
+            setattr(self.vehicle, k, v)
         self.ground = GroundStation(self.node, (63.0, 10.0), DEFAULT_RATES_HZ)
-        self.gcs = Codec(255, 190)
-        self.plant_end, self.ap_end = MemoryLink.pair()
-        self.applied: list[tuple[float, float]] = []
 
     def steps(self, n: int) -> None:
         for _ in range(n):
-            self.plant_end.send(self.plant.telemetry())
-            replies = self.node.handle(self.ap_end.recv())
-            if replies:
-                self.ap_end.send(b"".join(replies))
-            while (d := self.plant_end.recv()) is not None:
-                for m in self.plant.codec.decode(d):
-                    if m.get_type() == "HIL_ACTUATOR_CONTROLS":
-                        sp = read_setpoint(m, self.plant.scale_u, self.plant.scale_r)
-                        self.applied.append((sp.phi_u, sp.phi_r))
-                self.plant.handle(d)
-            self.plant.advance()
+            self.step()
+
+    @property
+    def applied(self) -> list[tuple[float, float]]:
+        """(phi_u, phi_r) of every set-point the plant applied."""
+        return [(row[2], row[3]) for row in self.plant.setpoints.rows]
 
     def send(self, msg) -> list:
         """What the station hears back: its replies, then what every station hears (a new parameter value)."""
@@ -212,14 +174,21 @@ def test_parameter_write_takes_effect_at_the_next_control_step():
     assert all(map(math.isfinite, loop.plant.plant.state))
 
 
-def test_hold_mode_holds_where_it_was_entered():
+def test_hold_mode_stops_braking_and_holds_where_it_stopped():
     loop = Loop()
     loop.steps(200)
     ack, = loop.send(loop.gcs.mav.command_long_encode(1, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, 1, HOLD, 0, 0, 0, 0, 0))
     assert ack.result == mavlink.MAV_RESULT_ACCEPTED
-    here = loop.node.vehicle.state[:2]  # the last sample the autopilot saw
-    loop.steps(1)
-    assert loop.node.autopilot.controller.reference(1e6) == (*here, 0.0, 0.0, 0.0, 0.0)
+    x, y, psi, u = loop.node.vehicle.state[:4]  # the last sample the autopilot saw: straight on, braking
+    ref = loop.node.vehicle.reference
+    run_on = u * u / (2 * ACCEL_M_S2)
+    assert ref.path.end == pytest.approx((x + run_on * math.cos(psi), y + run_on * math.sin(psi)))
+    speeds = [ref.sd]
+    while not ref.done and len(speeds) < 1.2 * u / ACCEL_M_S2 / 0.01:  # the profile brakes at ACCEL_M_S2
+        loop.steps(1)
+        speeds.append(ref.sd)
+    assert ref.done and max(a - b for a, b in zip(speeds, speeds[1:])) <= 2 * BRAKE_M_S2 * 0.01  # (the last step: Euler)
+    assert loop.node.autopilot.controller.reference(1e6) == pytest.approx((*ref.path.end, 0.0, 0.0, 0.0, 0.0))
     ack, = loop.send(loop.gcs.mav.command_long_encode(1, 1, mavlink.MAV_CMD_DO_SET_MODE, 0, 1, AUTO, 0, 0, 0, 0, 0))
     loop.steps(1)
     assert loop.node.autopilot.controller.reference is loop.node.vehicle.scenario_reference  # no mission
@@ -266,8 +235,8 @@ def test_guided_goes_to_the_target_and_holds_it():
                                                           20000, -10000, 0.0, 0))
     assert ack.type == mavlink.MAV_MISSION_ACCEPTED
     ref = loop.node.vehicle.reference
-    assert isinstance(ref, WaypointPath) and ref.points[-1] == (2.0, -1.0)
-    assert ref(ref.t_end + 1.0)[:4] == (2.0, -1.0, 0.0, 0.0)
+    assert isinstance(ref, Target) and ref.path.end == pytest.approx((2.0, -1.0))
+    assert ref(1e6)[:4] == pytest.approx((2.0, -1.0, 0.0, 0.0))
     # QGC's fallback Go-to: MISSION_ITEM (float degrees), frame GLOBAL_RELATIVE_ALT, current 2
     lat, lon = to_global(1.0, 1.0, loop.ground.origin)
     ack, = loop.send(loop.gcs.mav.mission_item_encode(1, 1, 0, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
@@ -292,7 +261,7 @@ def test_reposition_enters_guided_and_goes_there():
     reposition.param2 = mavlink.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE
     ack, = loop.send(reposition)
     assert ack.result == mavlink.MAV_RESULT_ACCEPTED and loop.node.vehicle.mode == GUIDED
-    assert loop.node.vehicle.reference.points[-1] == pytest.approx((3.0, 4.0), abs=0.02)
+    assert loop.node.vehicle.reference.path.end == pytest.approx((3.0, 4.0), abs=0.02)
 
 
 # ----------------------------------------------------------------------------- bad input
@@ -376,12 +345,13 @@ def test_downloads_return_what_was_uploaded_and_progress_commands_steer_the_miss
     got, = loop.send(loop.gcs.mav.mission_request_encode(1, 1, 1, 0))  # MISSION_REQUEST -> MISSION_ITEM, in m
     assert got.get_type() == "MISSION_ITEM" and got.x == pytest.approx(3.0)
     ack, = loop.send(loop.gcs.mav.command_long_encode(1, 1, mavlink.MAV_CMD_DO_SET_MISSION_CURRENT, 0, 3, 0, 0, 0, 0, 0, 0))
-    assert ack.result == mavlink.MAV_RESULT_ACCEPTED and v.current_seq == 3 and v.reference.points[-1] == (3.0, 3.0)
-    assert len(v.reference.points) == 2  # from here straight to item 3
+    assert ack.result == mavlink.MAV_RESULT_ACCEPTED and v.current_seq == 3
+    assert v.reference.path.end == pytest.approx((3.0, 3.0))  # from here to item 3, no turn at item 1
+    assert not any(isinstance(seg, _Turn) for seg in v.reference.path.segments)
     ack, = loop.send(loop.gcs.mav.command_long_encode(1, 1, mavlink.MAV_CMD_DO_CHANGE_SPEED, 0, 1, 0.4, -1, 0, 0, 0, 0))
-    assert ack.result == mavlink.MAV_RESULT_ACCEPTED and v.reference.speed == pytest.approx(0.4)
+    assert ack.result == mavlink.MAV_RESULT_ACCEPTED and v.reference.path.top_speed == pytest.approx(0.4)
     ack, = loop.send(loop.gcs.mav.command_long_encode(1, 1, mavlink.MAV_CMD_DO_CHANGE_SPEED, 0, 1, 50.0, -1, 0, 0, 0, 0))
-    assert ack.result == mavlink.MAV_RESULT_DENIED and v.reference.speed == pytest.approx(0.4)
+    assert ack.result == mavlink.MAV_RESULT_DENIED and v.reference.path.top_speed == pytest.approx(0.4)
 
 
 def test_a_first_waypoint_uploaded_as_item_0_is_not_flown_and_that_is_said_and_seen():
@@ -426,7 +396,7 @@ def test_position_targets_in_guided_and_ping():
     assert loop.send(target) == [] and v.guided_target is None  # not in GUIDED: refused
     v.set_mode(GUIDED)
     loop.send(target)
-    assert v.guided_target == (2.0, -1.0) and v.reference.points[-1] == (2.0, -1.0)
+    assert v.guided_target == (2.0, -1.0) and v.reference.path.end == pytest.approx((2.0, -1.0))
     here = v.state[:2]
     loop.send(loop.gcs.mav.set_position_target_local_ned_encode(0, 1, 1, mavlink.MAV_FRAME_LOCAL_OFFSET_NED,
                                                                 0b110111111000, 1.0, 0.0, 0, 0, 0, 0, 0, 0, 0, 0, 0))
