@@ -21,6 +21,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Any, Iterator
 
+from autopilot.modes import MODE_NAMES
+
 __all__ = [
     "BacksteppingGains", "RbfParams", "TriggerParams", "LosPidParams", "ActuatorModelParams", "EstimatorParams",
     "VehicleParams", "CompatParams", "param_items", "PARAM_CLASSES", "WIRE_TYPES",
@@ -417,7 +419,6 @@ MODE_PARAMS = tuple(f"mode{n}" for n in range(1, 7))
 
 def _compat_post_init(self):
     _validate(self)
-    from autopilot.vehicle import MODE_NAMES  # noqa: PLC0415 (the vehicle imports this module)
     for name in MODE_PARAMS:
         if getattr(self, name) not in MODE_NAMES:
             raise ValueError(f"CompatParams.{name}: not one of {' '.join(map(str, sorted(MODE_NAMES)))}")

@@ -170,6 +170,8 @@ def _save(result: RunResult, out: Path) -> dict:
 def cmd_run(args) -> int:
     sc = scenario_of(args)
     args.controller = args.controller or sc.controller  # the scenario's choice unless the command line names one
+    args.say_instance = args.instance is not None  # an instance asked for is said at start
+    args.instance = args.instance or 0
     if not 0 <= args.instance < MAX_VESSELS:
         raise ConfigError("command line", "--instance", f"{args.instance}: expected 0..{MAX_VESSELS - 1} "
                           "(system id 1 + N)")
@@ -196,7 +198,7 @@ def cmd_run(args) -> int:
 
 def _run(args, sc, gcs, faults, telemetry, out: Path) -> int:
     first = instance_ids(args.instance)[0]
-    if args.transport == "mavlink":  # said once the command line is taken, as the run starts
+    if args.say_instance and args.transport == "mavlink":  # said once the command line is taken, as the run starts
         last = first + args.vessels - 1
         print(f"msv-hil: instance {args.instance}: system id {first}" + (f"..{last}" if last > first else "")
               + (f", ground station udp {', '.join(gcs)}" if gcs else ", no ground-station link"), file=sys.stderr,
@@ -405,9 +407,9 @@ def parser() -> argparse.ArgumentParser:
     r.add_argument("--vessels", type=int, default=1,
                    help=f"run N plant/autopilot pairs, system ids 1..N (from 1 + the instance), "
                         f"N <= {MAX_VESSELS} (mavlink)")
-    r.add_argument("--instance", type=int, default=0, metavar="N",
+    r.add_argument("--instance", type=int, default=None, metavar="N",
                    help="rig N of several on one host (ArduPilot SITL's -I N): system id 1 + N and the "
-                        "ground-station endpoint 127.0.0.1:14550 + 10 N (unless --gcs); printed at start")
+                        "ground-station endpoint 127.0.0.1:14550 + 10 N (unless --gcs); said at start when given")
     r.add_argument("--no-telemetry", action="store_true",
                    help="do not start msv-bridge and msv-log (zenoh telemetry into DIR/telemetry)")
     r.add_argument("--zenoh-listen", action="append", default=[], metavar="ENDPOINT",

@@ -66,8 +66,10 @@ def test_killing_the_launcher_with_9_takes_every_child_along(tmp_path):
         launcher = procs.start(*_run(out, "--vessels", "2", "--loss", "0.05"), new_session=True)
         kids = children_up(launcher, out, needs=(PLANT, AUTOPILOT, PROXY, BRIDGE, LOGGER))
         assert len(_named(kids, PLANT)) == 2 and len(_named(kids, AUTOPILOT)) == 2
-        started = [k.create_time() for k in _named(kids, AUTOPILOT)]
-        assert max(started) - min(started) < 0.5  # both started before either was awaited
+        # both autopilots started before either was awaited: before any plant (a plant starts
+        # once its autopilot is READY), an order, not a margin that load can eat
+        assert max(k.create_time() for k in _named(kids, AUTOPILOT)) <= min(k.create_time()
+                                                                          for k in _named(kids, PLANT))
         killed = time.monotonic()
         os.kill(launcher.pid, signal.SIGKILL)
         assert _gone(kids) == []
