@@ -170,3 +170,26 @@ def test_the_packaged_realistic_campaign_is_the_issues(tmp_path):
     assert set(camp.paths.values()) == {"single"} and camp.scenario(0).duration == 200.0
     assert {d["sensors.gnss.grade"] for d in camp.draws} == {"rtk", "standard"}
     assert {d["reference"]["kind"] for d in camp.draws} == {"circle", "sinusoid", "figure_eight"}
+
+
+def test_categories_are_told_from_numbers_and_the_deciding_one_splits_the_page(tmp_path):
+    import numpy as np
+    from bridge.campaign import report
+    rng = np.random.default_rng(1)
+    n = 60
+    grade = np.array(["rtk", "standard"] * (n // 2), dtype=object)
+    kind = np.array(["circle", "sinusoid", "figure_eight"] * (n // 3), dtype=object)
+    lag = rng.uniform(0.05, 0.15, n)
+    rms = np.where(grade == "rtk", 0.01, 1.0) * (1 + 5 * lag) * rng.uniform(0.9, 1.1, n)
+    rows = {"controller": np.array(["paper"] * n, dtype=object), "in.sensors.gnss.grade": grade,
+            "in.reference.kind": kind, "in.thrusters.surge.time_constant": lag.astype(object),
+            "in.thrusters.surge.time_constant_reverse": (1.5 * lag).astype(object),
+            "in.sensors.seed": rng.integers(0, 1000, n).astype(object), "rms_position_error_m": rms.astype(object)}
+    assert report.categorical_inputs(rows) == ["in.reference.kind", "in.sensors.gnss.grade"]
+    assert report.split_of(rows, "paper") == "in.sensors.gnss.grade"  # the grade decides, not the path
+    assert [t for t, _ in report.subsets(rows, "paper")] == [" (sensors.gnss.grade rtk)",
+                                                            " (sensors.gnss.grade standard)"]
+    # a key drawn with another (also) and a seed are not inputs to plot twice or at all
+    assert report.top_numeric(rows, "paper", 3) == ["in.thrusters.surge.time_constant"]
+    path = report.category_figure(rows, ["paper"], tmp_path / "c.png")
+    assert path.stat().st_size > 10_000

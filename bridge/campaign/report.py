@@ -30,6 +30,7 @@ SUMMARY_KEYS = ("runs", "rms_median_m", "rms_p95_m", "rms_max_m", *(f"holds_{100
 SHARES = {f"holds_{100 * h:.0f}cm" for h in HOLDS} | {"lost_track", "setpoint_share_median",
                                                      "saturated_fraction_median"}
 SHOWN_MAX_M = 10.0  # figures draw a run above this, or one whose RMS is not finite, at this value
+SPLIT_SHARE = 0.5  # a categorical input explaining this share of the variance of log RMS splits the page
 WORST_PER_CONTROLLER = 3
 TOP_NUMERIC = 3  # the page breaks the RMS down by this many most influential numeric inputs
 FIGURES = (("rms_cdf.png", "CDF of RMS per controller"),
@@ -133,14 +134,40 @@ def influence(rows: dict, controller: str, where=True) -> list[tuple[str, float]
     return sorted(out, key=lambda p: -p[1])
 
 
+def split_of(rows: dict, controller: str) -> str | None:
+    """The categorical input that decides ``controller``'s RMS, if one does: the one whose
+    categories explain the largest share (at least SPLIT_SHARE) of the variance of log RMS.
+    The page's tables and the numeric figure are then drawn per category of it."""
+    sel = rows["controller"] == controller
+    y = np.log(np.clip(_rms(rows, sel), 1e-6, SHOWN_MAX_M))
+    total = np.sum((y - y.mean()) ** 2)
+    best, share = None, SPLIT_SHARE
+    for name in categorical_inputs(rows):
+        labels = np.asarray(rows[name][sel]).astype(str)
+        between = sum(np.sum(labels == v) * (y[labels == v].mean() - y.mean()) ** 2 for v in set(labels))
+        if total > 0 and between / total >= share:
+            best, share = name, between / total
+    return best
+
+
+def subsets(rows: dict, controller: str) -> list[tuple[str, object]]:
+    """(title, selection) per category of split_of, or one subset of every run."""
+    name = split_of(rows, controller)
+    if name is None:
+        return [("", True)]
+    short = "set" if name == "in.plant.coefficients" else name.removeprefix("in.")
+    labels = np.asarray(rows[name]).astype(str)
+    return [(f" ({short} {v})", labels == v) for v in sorted(set(labels))]
+
+
 def top_numeric(rows: dict, controller: str, n: int, where=True) -> list[str]:
-    """The ``n`` numeric inputs of most influence on ``controller``'s RMS, each once: an input
-    drawn with another (``also``, the same ranks) is left out behind it."""
+    """The ``n`` numeric inputs of most influence on ``controller``'s RMS, each once (an input
+    drawn with another, ``also``, has the same ranks and is left out behind it), seeds left out."""
     sel = (rows["controller"] == controller) & where
     categories = categorical_inputs(rows)
     out, ranks = [], []
     for name, _ in influence(rows, controller, where):
-        if name in categories:
+        if name in categories or name.endswith(".seed"):  # a seed's value has no order to follow
             continue
         r = _rank(_num(rows[name][sel]))
         if not any(np.array_equal(r, q) for q in ranks):
@@ -183,9 +210,10 @@ def figures(rows: dict, controllers, out: Path) -> list[Path]:
     ax.grid(alpha=0.3)
     paths.append(_save(fig, out / "rms_vs_setpoint_share.png"))
     paths.append(category_figure(rows, controllers, out / "rms_by_category.png"))
-    top = top_numeric(rows, controllers[0], TOP_NUMERIC + 1)
-    if top:
-        paths.append(input_figure(rows, controllers, top, out / "rms_over_inputs.png"))
+    panels = [[(title, where, name) for name in top_numeric(rows, controllers[0], TOP_NUMERIC + 1, where)]
+              for title, where in subsets(rows, controllers[0])]
+    if any(panels):
+        paths.append(input_figure(rows, controllers, [p for p in panels if p], out / "rms_over_inputs.png"))
     return paths
 
 
@@ -194,28 +222,34 @@ def _marks(ax) -> None:
         ax.axhline(h, color="grey", lw=0.8, ls=style)
 
 
-def input_figure(rows: dict, controllers, names, path: Path) -> Path:
-    """The RMS over each numeric input in ``names``: per controller the median RMS of the runs
-    in each eighth of the input's range of draws (the runs as faint dots); 2 cm and 5 cm marked."""
+def input_figure(rows: dict, controllers, panels, path: Path) -> Path:
+    """The RMS over numeric inputs: ``panels`` holds one row of (title, selection, input) per
+    subset of the runs; in each panel, per controller, the median RMS of the runs in each
+    eighth of the input's draws (the runs as faint dots); 2 cm and 5 cm marked."""
     import matplotlib.pyplot as plt
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    fig, axes = plt.subplots(1, len(names), figsize=(3.4 * len(names), 3.6), sharey=True, squeeze=False)
-    for ax, name in zip(axes[0], names):
-        for j, c in enumerate(controllers):
-            sel = rows["controller"] == c
-            x, y = _num(rows[name][sel]), np.minimum(_rms(rows, sel), SHOWN_MAX_M)
-            edges = np.unique(np.quantile(x, np.linspace(0.0, 1.0, 9)))
-            bins = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, max(len(edges) - 2, 0))
-            centers = [np.median(x[bins == b]) for b in range(len(edges) - 1) if np.any(bins == b)]
-            medians = [np.median(y[bins == b]) for b in range(len(edges) - 1) if np.any(bins == b)]
-            color = colors[j % len(colors)]
-            ax.scatter(x, y, s=2, alpha=0.15, color=color, linewidths=0)
-            ax.plot(centers, medians, "o-", ms=3, lw=1.2, color=color, label=c)
-        ax.set_xlabel(name.removeprefix("in."), fontsize=8)
-        ax.set_yscale("log")
-        _marks(ax)
-        ax.grid(alpha=0.3)
-    axes[0][0].set_ylabel("RMS position error (m)")
+    ncol = max(len(r) for r in panels)
+    fig, axes = plt.subplots(len(panels), ncol, figsize=(3.4 * ncol, 3.2 * len(panels) + 0.4), sharey=True,
+                             squeeze=False)
+    for axrow, row in zip(axes, panels):
+        for ax in axrow[len(row):]:
+            ax.set_visible(False)
+        for ax, (title, where, name) in zip(axrow, row):
+            for j, c in enumerate(controllers):
+                sel = (rows["controller"] == c) & where
+                x, y = _num(rows[name][sel]), np.minimum(_rms(rows, sel), SHOWN_MAX_M)
+                edges = np.unique(np.quantile(x, np.linspace(0.0, 1.0, 9)))
+                bins = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, max(len(edges) - 2, 0))
+                filled = [b for b in range(max(len(edges) - 1, 1)) if np.any(bins == b)]
+                color = colors[j % len(colors)]
+                ax.scatter(x, y, s=2, alpha=0.15, color=color, linewidths=0)
+                ax.plot([np.median(x[bins == b]) for b in filled], [np.median(y[bins == b]) for b in filled], "o-",
+                        ms=3, lw=1.2, color=color, label=c)
+            ax.set_xlabel(name.removeprefix("in.") + title, fontsize=8)
+            ax.set_yscale("log")
+            _marks(ax)
+            ax.grid(alpha=0.3)
+        axrow[0].set_ylabel("RMS position error (m)")
     axes[0][0].legend(fontsize=7)
     fig.suptitle(f"Median RMS over the most influential numeric inputs (for {controllers[0]}; "
                  "dots: runs; lines: 2 cm, 5 cm)", fontsize=10)
@@ -378,10 +412,12 @@ def page(camp: specs.Campaign, res: dict, figures_rel: str) -> str:
              res["markdown"]]
     sets = "in.plant.coefficients" if "in.plant.coefficients" in rows else "coefficients"
     lines += ["### By coefficient set", "", breakdown(rows, ctrl, sets, label="set")]
-    subsets = [("", True)]
-    if sets.startswith("in."):  # the set varies: every table per set
-        subsets = [(f" (set {v})", rows[sets] == v) for v in sorted({str(x) for x in rows[sets]})]
-    for title, where in subsets:
+    split = split_of(rows, ctrl[0])
+    if split is not None and split != sets:
+        lines += [f"### By {split.removeprefix('in.')}", "", breakdown(rows, ctrl, split,
+                                                                      label=split.removeprefix("in."))]
+    parts = subsets(rows, ctrl[0])  # the tables per category of the input that decides, if one does
+    for title, where in parts:
         lines += [f"### By reference{title}", "", breakdown(rows, ctrl, "reference_kind", label="reference",
                                                             where=where)]
         if "in.disturbance.scale" in rows:
@@ -394,7 +430,7 @@ def page(camp: specs.Campaign, res: dict, figures_rel: str) -> str:
                   f"### By the controller's yaw model{title} (m_r over the boat's m33)", "",
                   breakdown(rows, ctrl, "model.m_r_ratio", bins, "m_r / m33", where=where)]
         for name in categorical_inputs(rows):
-            if name not in (sets, "in.reference.kind"):
+            if name not in (sets, split, "in.reference.kind"):
                 lines += [f"### By {name.removeprefix('in.')}{title}", "",
                           breakdown(rows, ctrl, name, label=name.removeprefix("in."), where=where)]
         for name in top_numeric(rows, ctrl[0], TOP_NUMERIC, where):
@@ -403,7 +439,7 @@ def page(camp: specs.Campaign, res: dict, figures_rel: str) -> str:
             if len(edges) > 2 and name != "in.disturbance.scale":
                 lines += [f"### By {name.removeprefix('in.')}{title} (thirds of its runs)", "",
                           breakdown(rows, ctrl, name, edges, name.removeprefix("in."), where=where)]
-    for title, where in subsets:
+    for title, where in parts:
         infl = influence(rows, ctrl[0], where)
         lines += [f"### Inputs by influence on the RMS of `{ctrl[0]}`{title} (|Spearman rank correlation|)", "",
                   "| input | rho |", "|---|---|"] + [f"| `{k.removeprefix('in.')}` | {v:.2f} |" for k, v in infl] + [""]
