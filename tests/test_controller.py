@@ -360,24 +360,41 @@ def test_autopilot_never_imports_plant_sim():
     assert len(_imports_plant_sim(probe)) == 3
 
 
-def test_step_cost_plain_floats():
-    """One paper-variant step is ~13 us here; a loose bound (shared machines are noisy) that
-    still catches numpy or an O(n^2) slip on the hot path."""
-    import timeit
+def test_step_stays_plain_floats_and_its_work_does_not_grow():
+    """The hot path in plain floats: one paper-variant step calls no numpy, returns floats,
+    and makes as many calls late in a run as early (an O(n) slip would show). Counted with
+    sys.setprofile, not timed: its cost is in docs/benchmarks.md, measured beside its floor."""
+    import sys
 
     ap = make_autopilot("paper", Circle(5.0, 0.3))
-    k = [0]
 
-    def one():
-        i = k[0]
-        k[0] = i + 1
-        ap.step(i * 0.01, (0.1 + 1e-4 * i, 5.0, 1.5 + 1e-4 * i, 0.3, 0.01, 0.06))
+    def step(i):
+        return ap.step(i * 0.01, (0.1 + 1e-4 * i, 5.0, 1.5 + 1e-4 * i, 0.3, 0.01, 0.06))
 
-    for _ in range(500):
-        one()
-    n = 5000
-    per_step = min(timeit.repeat(one, number=n, repeat=3)) / n
-    assert per_step < 60e-6
+    def calls(i):
+        seen = []
+
+        def profile(frame, event, arg):
+            if event == "call":
+                seen.append(frame.f_code.co_filename)
+            elif event == "c_call":
+                seen.append(getattr(arg, "__module__", None) or type(getattr(arg, "__self__", None)).__module__)
+        sys.setprofile(profile)
+        try:
+            step(i)
+        finally:
+            sys.setprofile(None)
+        return seen
+
+    for i in range(600):
+        step(i)
+    early = calls(600)
+    for i in range(601, 5600):
+        step(i)
+    late = calls(5600)
+    assert not any("numpy" in str(m) for m in early + late)
+    assert 0 < len(late) <= len(early) + 10 and len(early) < 200
+    assert all(type(x) is float for x in ap.omega)
 
 
 @settings(max_examples=100, deadline=None)
