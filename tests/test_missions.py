@@ -34,12 +34,17 @@ def test_a_streamed_guided_target_is_flown_as_one_sent_once(paper):
     assert streamed["time_s"] <= 1.2 * once["time_s"]
 
 
-def test_a_new_target_continues_from_the_virtual_target_and_a_repeated_one_changes_nothing(paper):
-    rig = Rig(paper, 0.0, mode=GUIDED)
+def _guided_for_15_s(scenario, target):
+    """A rig in GUIDED, 15 s on its way to ``target``."""
+    rig = Rig(scenario, 0.0, mode=GUIDED)
     rig.ready()
-    rig.position_target(4.0, 0.0)
+    rig.position_target(*target)
     rig.run(lambda: False, 15.0)
-    v = rig.vehicle
+    return rig, rig.vehicle
+
+
+def test_a_new_target_continues_from_the_virtual_target_and_a_repeated_one_changes_nothing(paper):
+    rig, v = _guided_for_15_s(paper, (4.0, 0.0))
     first = v.reference
     for _ in range(5):  # the same target again, as a stream sends it
         rig.position_target(4.0, 0.0)
@@ -55,11 +60,7 @@ def test_a_new_target_continues_from_the_virtual_target_and_a_repeated_one_chang
 
 
 def test_hold_after_guided_stops_on_the_virtual_targets_course(paper):
-    rig = Rig(paper, 0.0, mode=GUIDED)
-    rig.ready()
-    rig.position_target(10.0, 0.0)
-    rig.run(lambda: False, 15.0)
-    v = rig.vehicle
+    rig, v = _guided_for_15_s(paper, (10.0, 0.0))
     x, y, course = v.reference.course()
     speed = v.reference.sd
     v.set_mode(HOLD)
