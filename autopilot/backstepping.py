@@ -17,6 +17,12 @@ One call of ``compute(t, state, dt, held)`` is one control sample:
    ``phi_u = m_u[-k21 u_e - k22 u_e/sqrt(u_e^2+zeta^2) - W_u.S_u + u*' - tanh(u_e/w_u) dhat_u]``
    ``phi_r = m_r[-k41 r_e - k42 r_e/sqrt(r_e^2+zeta^2) - W_r.S_r + r*' - psi_e - tanh(r_e/w_r) dhat_r]``
 
+Anti-windup (the -aw variants, ``actuator_model`` given; docs/paper-mapping.md "Anti-windup"):
+before step 6's errors are used, the actuator model is advanced over the last interval with
+the command held in it, ``xi <- xi E + (1 - E)(tau_hat - held)/(m k_xi)`` (``E = exp(-k_xi dt)``),
+and steps 7-8 run on ``z = e - xi`` with ``- k_xi xi`` added inside the brackets of eq. (17).
+Without a model xi stays 0 and the law is the one above, bit for bit.
+
 Two robustness deviations, ON by default (``sway_form = 0`` and ``r_star_max = 1e3``
 restore the printed law):
 
@@ -383,9 +389,9 @@ class BacksteppingController:
             self._dt_x = dt
             self._Ex = (_exp(-kxu * dt), _exp(-kxr * dt))
         Eu, Er = self._Ex
-        _, _, _, _, _, _, _, _, m_u, m_r, _, _, _, _ = self._k
-        self.xi_u = self.xi_u * Eu + (1.0 - Eu) * (tau_u - held[0]) / (m_u * kxu)
-        self.xi_r = self.xi_r * Er + (1.0 - Er) * (tau_r - held[1]) / (m_r * kxr)
+        g = self.gains
+        self.xi_u = self.xi_u * Eu + (1.0 - Eu) * (tau_u - held[0]) / (g.m_u * kxu)
+        self.xi_r = self.xi_r * Er + (1.0 - Er) * (tau_r - held[1]) / (g.m_r * kxr)
 
     def normalised_command(self, held: Sequence[float]) -> tuple[float, float]:
         """p = held / |tau_M(held)| per channel (+-1 at the bounds), clamped to +-1e6; NaN -> 0."""
