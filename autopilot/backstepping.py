@@ -76,32 +76,37 @@ returns the last output unchanged (``faults`` counts these). Commands are clippe
 from __future__ import annotations
 
 import math
-from operator import mul
 from typing import Callable, Sequence
 
-from autopilot.actuator_model import ActuatorModel
-from autopilot.command_filter import CommandFilter, wrap_angle
-from autopilot.params import BacksteppingGains, RbfParams
-from autopilot.rbf import RBFNetwork
+import numpy as np
 
-__all__ = ["BacksteppingController", "Signals", "check_bounds", "clamp_inputs", "base_network", "command_network"]
+from autopilot.actuator_model import ActuatorModel
+from autopilot.command_filter import check_time_constant, filter_update, wrap_angle
+from autopilot.jit import kernel
+from autopilot.params import BacksteppingGains, RbfParams
+from autopilot.rbf import RBFNetwork, gaussians, grid3
+
+__all__ = ["BacksteppingController", "Signals", "check_bounds", "clamp_inputs", "base_network", "command_network",
+           "law", "LawArrays"]
 
 _POS_LIM = 1e6   # m
 _VEL_LIM = 1e3   # m/s, rad/s
 _PSI_LIM = 1e6   # rad (beyond: still finite, wrapped on the slow path)
 
-_sqrt = math.sqrt
-_hypot = math.hypot
-_atan2 = math.atan2
-_sin = math.sin
-_cos = math.cos
-_tanh = math.tanh
-_exp = math.exp
 _PI = math.pi
-_TWO_PI = 2.0 * math.pi
 
 SIGNAL_NAMES = ("x_r", "y_r", "x_e", "y_e", "psi_star_c", "psi_star", "psi_e", "u_star_c", "u_star",
                 "u_star_dot", "r_star_c", "r_star", "r_star_dot", "u_e", "r_e")
+PSI_E = SIGNAL_NAMES.index("psi_e")
+
+# the law's constants, one float array per boat (LawArrays.constants)
+(K11, K12, K21, K22, K31, K32, K41, K42, M_U, M_R, IW_U, IW_R, ALPHA_EPS, D2, DP2, Z2, GL_WU, GL_WR, R_MAX, CRAB,
+ LAMBDA_WU, LAMBDA_WR, LAMBDA_DU, LAMBDA_DR, GAMMA_DU, GAMMA_DR, DHAT_MAX, KX_U, KX_R, LIM_U, LIM_R, POS_U, NEG_U,
+ POS_R, NEG_R, TF_U, TF_PSI, TF_R, N_CONSTANTS) = range(39)
+# its state, one float array per boat: the three command filters (3 floats each, see
+# command_filter.filter_update), the held heading command, xi and the last output
+(DHAT_U, DHAT_R, F_U, F_PSI, F_R, PSI_C, HAS_PSI_C, XI_U, XI_R, OUT_U, OUT_R, N_STATE) = (0, 1, 2, 5, 8, 11, 12, 13,
+                                                                                           14, 15, 16, 17)
 
 
 def check_bounds(bounds, name: str) -> tuple[float, float]:
@@ -153,14 +158,225 @@ class Signals(dict):
     plus dhat_u, dhat_r, W_u_norm, W_r_norm and, for LOS-PID, along/cross-track errors)."""
 
 
+@kernel
+def normalised(held, pos, neg):
+    """p = held / |tau_M(held)| (+-1 at the bounds; ``pos = 1/tau+``, ``neg = -1/tau-``),
+    clamped to +-1e6; NaN -> 0."""
+    p = held * (pos if held >= 0.0 else neg)
+    return 0.0 if p != p else min(max(p, -1e6), 1e6)
+
+
+@kernel
+def law(K, N, st, W_u, W_r, S, sig, xr, yr, xe, ye, psi, u, v, r, xdr, ydr, dt, held_u, held_r, tau_u, tau_r):
+    """One sample of eq. (9)-(19) for one boat (see the module docstring): constants ``K``,
+    network grid ``N`` (`LawArrays.grid`), state ``st``, weights ``W_u``, ``W_r``, scratch
+    ``S``; writes the signals of SIGNAL_NAMES into ``sig`` and returns (phi_u, phi_r).
+    ``dt`` in [0, dt_max]; ``tau_u``, ``tau_r``: the actuator model's force over the last
+    interval (the -aw variants, ``K[KX_U] > 0``), else unused."""
+    # --- guidance, eq. (12)-(13)
+    c = K[K11] + K[K12] / math.sqrt(xe * xe + ye * ye + K[D2])
+    alpha_eps = K[ALPHA_EPS]
+    if K[CRAB] != 0.0:
+        # sway term evaluated at psi* instead of psi: alpha + v g_v(psi*) = a0, solved
+        # exactly: u* = sqrt(|a0|^2 - v^2), psi* = atan2(a0) - atan2(v, u*)
+        ax = xdr - c * xe
+        ay = ydr - c * ye
+        a2 = ax * ax + ay * ay
+        if a2 > alpha_eps * alpha_eps:
+            u2 = a2 - v * v
+            u_c = math.sqrt(u2) if u2 > 0.0 else 0.0
+            psi_c = wrap_angle(math.atan2(ay, ax) - math.atan2(v, u_c))
+            st[PSI_C] = psi_c
+            st[HAS_PSI_C] = 1.0
+        else:
+            u_c = 0.0
+            psi_c = st[PSI_C] if st[HAS_PSI_C] != 0.0 else psi
+    else:
+        ax = xdr - c * xe + v * math.sin(psi)      # - v g_v(psi) = (v sin psi, -v cos psi)
+        ay = ydr - c * ye - v * math.cos(psi)
+        u_c = math.sqrt(ax * ax + ay * ay)
+        if u_c > alpha_eps:
+            psi_c = math.atan2(ay, ax)
+            st[PSI_C] = psi_c
+            st[HAS_PSI_C] = 1.0
+        else:
+            psi_c = st[PSI_C] if st[HAS_PSI_C] != 0.0 else psi
+    u_s, u_sd = filter_update(st, F_U, K[TF_U], u_c, dt, False)
+    psi_s, psi_sd = filter_update(st, F_PSI, K[TF_PSI], psi_c, dt, True)
+    pe = psi - psi_s
+    if not -_PI < pe <= _PI:
+        pe = wrap_angle(pe)
+    r_c = -K[K31] * pe - K[K32] * pe / math.sqrt(pe * pe + K[DP2]) + psi_sd
+    rmax = K[R_MAX]
+    if not -rmax <= r_c <= rmax:
+        r_c = rmax if r_c > 0.0 else -rmax
+    r_s, r_sd = filter_update(st, F_R, K[TF_R], r_c, dt, False)
+
+    # --- velocity errors, eq. (14); with an actuator model (-aw variants) the law works
+    # on z = e - xi: xi' = -k_xi xi + (tau_hat - held)/m, exact over dt for the deficit
+    # held over the interval (ZOH), so |xi| stays within the larger of |xi(0)| and the
+    # largest |tau_hat - held|/(m k_xi) (docs/paper-mapping.md, "Anti-windup")
+    ue = e_u = u - u_s
+    re = e_r = r - r_s
+    kxu = K[KX_U]
+    kxr = K[KX_R]
+    if kxu > 0.0:
+        if dt > 0.0:
+            Eu = math.exp(-kxu * dt)
+            Er = math.exp(-kxr * dt)
+            st[XI_U] = st[XI_U] * Eu + (1.0 - Eu) * (tau_u - held_u) / (K[M_U] * kxu)
+            st[XI_R] = st[XI_R] * Er + (1.0 - Er) * (tau_r - held_r) / (K[M_R] * kxr)
+        ue = e_u - st[XI_U]
+        re = e_r - st[XI_R]
+
+    # --- regressors, eq. (16): the base grid over (u, v, r), then per channel the 1-D grid
+    # over the normalised held command p = held/|tau_M(held)| (S[nb:nb+np] surge, S[nb+np:] yaw)
+    n0, n1, n2, n_p = int(N[0]), int(N[1]), int(N[2]), int(N[3])
+    at = 8
+    a0 = N[at:at + n0]
+    a1 = N[at + n0:at + n0 + n1]
+    a2 = N[at + n0 + n1:at + n0 + n1 + n2]
+    nb = n0 * n1 * n2
+    grid3(a0, a1, a2, N[4], N[5], N[6], u, v, r, S, S[nb + 2 * n_p:])
+    if n_p > 0:
+        ap = N[at + n0 + n1 + n2:at + n0 + n1 + n2 + n_p]
+        pu = normalised(held_u, K[POS_U], K[NEG_U])
+        pr = normalised(held_r, K[POS_R], K[NEG_R])
+        gaussians(ap, pu, N[7], S, nb)
+        gaussians(ap, pr, N[7], S, nb + n_p)
+    n = nb + n_p
+
+    tu = math.tanh(ue * K[IW_U])
+    tr = math.tanh(re * K[IW_R])
+
+    # --- adaptive laws, eq. (18)-(19), exact over dt for the errors held
+    if dt > 0.0:
+        a = K[GL_WU] * abs(ue) * dt
+        if a > 0.0:
+            E = math.exp(-a)
+            k = (1.0 - E) / K[LAMBDA_WU]
+            if ue < 0.0:
+                k = -k
+            for j in range(n):
+                W_u[j] = W_u[j] * E + k * S[j]
+        a = K[GL_WR] * abs(re) * dt
+        if a > 0.0:
+            E = math.exp(-a)
+            k = (1.0 - E) / K[LAMBDA_WR]
+            if re < 0.0:
+                k = -k
+            for j in range(nb):
+                W_r[j] = W_r[j] * E + k * S[j]
+            for j in range(nb, n):
+                W_r[j] = W_r[j] * E + k * S[j + n_p]
+        E = math.exp(-K[GAMMA_DU] * K[LAMBDA_DU] * dt)
+        du = st[DHAT_U] * E + (1.0 - E) * tu * ue / K[LAMBDA_DU]
+        E = math.exp(-K[GAMMA_DR] * K[LAMBDA_DR] * dt)
+        dr = st[DHAT_R] * E + (1.0 - E) * tr * re / K[LAMBDA_DR]
+        st[DHAT_U] = du if du < K[DHAT_MAX] else K[DHAT_MAX]
+        st[DHAT_R] = dr if dr < K[DHAT_MAX] else K[DHAT_MAX]
+
+    # --- control, eq. (17) (phi_r: + r*' - psi_e, see notes 3.6)
+    WSu = 0.0
+    for j in range(n):
+        WSu += W_u[j] * S[j]
+    WSr = 0.0
+    for j in range(nb):
+        WSr += W_r[j] * S[j]
+    for j in range(nb, n):
+        WSr += W_r[j] * S[j + n_p]
+    z2 = K[Z2]
+    phi_u = K[M_U] * (-K[K21] * ue - K[K22] * ue / math.sqrt(ue * ue + z2) - WSu
+                      + u_sd - tu * st[DHAT_U] - kxu * st[XI_U])
+    phi_r = K[M_R] * (-K[K41] * re - K[K42] * re / math.sqrt(re * re + z2) - WSr
+                      + r_sd - pe - tr * st[DHAT_R] - kxr * st[XI_R])
+    lim = K[LIM_U]
+    if not -lim <= phi_u <= lim:
+        phi_u = lim if phi_u > 0.0 else -lim if phi_u < 0.0 else st[OUT_U]
+    lim = K[LIM_R]
+    if not -lim <= phi_r <= lim:
+        phi_r = lim if phi_r > 0.0 else -lim if phi_r < 0.0 else st[OUT_R]
+    st[OUT_U] = phi_u
+    st[OUT_R] = phi_r
+    sig[0] = xr
+    sig[1] = yr
+    sig[2] = xe
+    sig[3] = ye
+    sig[4] = psi_c
+    sig[5] = psi_s
+    sig[6] = pe
+    sig[7] = u_c
+    sig[8] = u_s
+    sig[9] = u_sd
+    sig[10] = r_c
+    sig[11] = r_s
+    sig[12] = r_sd
+    sig[13] = e_u
+    sig[14] = e_r
+    return phi_u, phi_r
+
+
+def _grid_array(net: RBFNetwork, command: RBFNetwork | None) -> np.ndarray:
+    """``[n0, n1, n2, n_p, 1/eps0^2, 1/eps1^2, 1/eps2^2, 1/eps_p^2, axis0, axis1, axis2, axis_p]``
+    (n_p = 0 without the command network)."""
+    if net.axes is None or command is not None and command.axes is None:
+        raise ValueError("the law's networks must be grids (RBFNetwork.grid)")
+    axes = list(net.axes)
+    inv = list(net._inv_axes)
+    n_p = 0
+    if command is not None:
+        axes.append(command.axes[0])
+        inv.append(command._inv_axes[0])
+        n_p = len(command.axes[0])
+    else:
+        inv.append(1.0)
+    counts = [len(a) for a in net.axes] + [n_p]
+    return np.array(counts + inv + [c for a in axes for c in a], dtype=float)
+
+
+def _constants(g: BacksteppingGains, bounds_u, bounds_r, anti_windup: bool) -> np.ndarray:
+    K = np.zeros(N_CONSTANTS)
+    K[K11:M_R + 1] = (g.k11, g.k12, g.k21, g.k22, g.k31, g.k32, g.k41, g.k42, g.m_u, g.m_r)
+    K[IW_U], K[IW_R], K[ALPHA_EPS] = 1.0 / g.w_u, 1.0 / g.w_r, g.alpha_eps
+    K[D2], K[DP2], K[Z2] = g.delta * g.delta, g.delta_psi * g.delta_psi, g.zeta * g.zeta
+    K[GL_WU], K[GL_WR] = g.gamma_wu * g.lambda_wu, g.gamma_wr * g.lambda_wr
+    K[R_MAX], K[CRAB] = g.r_star_max, 1.0 if g.sway_form == 1 else 0.0
+    K[LAMBDA_WU:DHAT_MAX + 1] = (g.lambda_wu, g.lambda_wr, g.lambda_du, g.lambda_dr, g.gamma_du, g.gamma_dr,
+                                 g.dhat_max)
+    # the auxiliary system's decay rates; 0 without an actuator model, so that the
+    # -k_xi xi terms of the control law vanish exactly (xi stays 0)
+    K[KX_U], K[KX_R] = (g.k_xi_u, g.k_xi_r) if anti_windup else (0.0, 0.0)
+    K[LIM_U] = g.phi_clip * max(-bounds_u[0], bounds_u[1])
+    K[LIM_R] = g.phi_clip * max(-bounds_r[0], bounds_r[1])
+    K[POS_U], K[NEG_U] = 1.0 / bounds_u[1], -1.0 / bounds_u[0]
+    K[POS_R], K[NEG_R] = 1.0 / bounds_r[1], -1.0 / bounds_r[0]
+    K[TF_U], K[TF_PSI], K[TF_R] = g.tf_u, g.tf_psi, g.tf_r
+    return K
+
+
+class LawArrays:
+    """What `law` works on for one boat: ``constants``, ``grid``, ``state``, ``W_u``, ``W_r`` and
+    the scratch, signals; a campaign stacks these of many boats into rows."""
+
+    __slots__ = ("constants", "grid", "state", "W_u", "W_r", "scratch", "signals")
+
+    def __init__(self, constants: np.ndarray, grid: np.ndarray):
+        n0, n1, n2, n_p = (int(c) for c in grid[:4])
+        n = n0 * n1 * n2 + n_p
+        self.constants = constants
+        self.grid = grid
+        self.state = np.zeros(N_STATE)
+        self.W_u = np.zeros(n)
+        self.W_r = np.zeros(n)
+        self.scratch = np.zeros(n + n_p + n0 + n1 + n2 + n1 * n2)
+        self.signals = np.zeros(len(SIGNAL_NAMES))
+
+
 class BacksteppingController:
     """eq. (9)-(19); see the module docstring. ``compute(t, state, dt, held) -> (phi_u, phi_r)``."""
 
     __slots__ = ("gains", "reference", "saturation_aware", "bounds_u", "bounds_r", "network", "command_net",
-                 "W_u", "W_r", "dhat_u", "dhat_r", "filter_u", "filter_psi", "filter_r", "faults", "samples",
-                 "output", "_psi_c", "_sig", "_lim_u", "_lim_r", "_pos_u", "_neg_u", "_pos_r", "_neg_r",
-                 "_d2", "_dp2", "_z2", "_gl_wu", "_gl_wr", "_r_max", "_crab", "_dt_d", "_Edu", "_Edr", "_k",
-                 "_held_key", "_Sp", "actuator_model", "xi_u", "xi_r", "_kx", "_dt_x", "_Ex")
+                 "faults", "samples", "arrays", "actuator_model", "_dt_max")
 
     def __init__(self, gains: BacksteppingGains | None, rbf: RbfParams | RBFNetwork | None,
                  reference: Callable[[float], Sequence[float]], saturation_aware: bool = True,
@@ -172,73 +388,75 @@ class BacksteppingController:
         self.saturation_aware = bool(saturation_aware)
         self.bounds_u = check_bounds(bounds_u, "bounds_u")
         self.bounds_r = check_bounds(bounds_r, "bounds_r")
-        self._build_networks(rbf)
-        self.dhat_u = 0.0
-        self.dhat_r = 0.0
-        self.filter_u = CommandFilter(g.tf_u)
-        self.filter_psi = CommandFilter(g.tf_psi, angle=True)
-        self.filter_r = CommandFilter(g.tf_r)
+        self.actuator_model = actuator_model
         self.faults = 0
         self.samples = 0
-        self.output = (0.0, 0.0)
-        self._psi_c: float | None = None
-        self._sig: tuple = (0.0,) * len(SIGNAL_NAMES)
-        self.actuator_model = actuator_model
-        self.xi_u = 0.0
-        self.xi_r = 0.0
-        self._set_gains(g)
+        for T in (g.tf_u, g.tf_psi, g.tf_r):
+            check_time_constant(T)
+        self.gains = g
+        self._dt_max = g.dt_max
+        self._build_networks(rbf)
 
-    def _build_networks(self, rbf: RbfParams | RBFNetwork | None) -> None:
+    def _build_networks(self, rbf: RbfParams | RBFNetwork | None, keep: LawArrays | None = None) -> None:
         self.network = base_network(rbf)
         self.command_net = command_network(rbf) if self.saturation_aware else None
-        n = self.network.size + (self.command_net.size if self.command_net is not None else 0)
-        self.W_u = [0.0] * n
-        self.W_r = [0.0] * n
-        self._held_key = (None, None)
-        self._Sp = ([], [])
+        arrays = LawArrays(_constants(self.gains, self.bounds_u, self.bounds_r, self.actuator_model is not None),
+                           _grid_array(self.network, self.command_net))
+        if keep is not None:
+            arrays.state[:] = keep.state
+            arrays.signals[:] = keep.signals
+        self.arrays = arrays
 
     def retune(self, gains: BacksteppingGains, rbf: RbfParams | None = None) -> None:
         """New gains from the next ``compute`` on, keeping the filters' and adaptive laws' state.
         A new ``rbf`` rebuilds the networks, whose weights then relearn from zero."""
-        self.filter_u.retune(gains.tf_u)
-        self.filter_psi.retune(gains.tf_psi)
-        self.filter_r.retune(gains.tf_r)
+        for T in (gains.tf_u, gains.tf_psi, gains.tf_r):
+            check_time_constant(T)
+        self.gains = gains
+        self._dt_max = gains.dt_max
         if rbf is not None:
-            self._build_networks(rbf)
-        self._set_gains(gains)
+            self._build_networks(rbf, keep=self.arrays)
+        else:
+            self.arrays.constants[:] = _constants(gains, self.bounds_u, self.bounds_r, self.actuator_model is not None)
 
-    def _set_gains(self, g: BacksteppingGains) -> None:
-        """The gains and the constants of the hot path derived from them."""
-        self.gains = g
-        self._lim_u = g.phi_clip * max(-self.bounds_u[0], self.bounds_u[1])
-        self._lim_r = g.phi_clip * max(-self.bounds_r[0], self.bounds_r[1])
-        self._pos_u, self._neg_u = 1.0 / self.bounds_u[1], -1.0 / self.bounds_u[0]
-        self._pos_r, self._neg_r = 1.0 / self.bounds_r[1], -1.0 / self.bounds_r[0]
-        self._d2 = g.delta * g.delta
-        self._dp2 = g.delta_psi * g.delta_psi
-        self._z2 = g.zeta * g.zeta
-        self._gl_wu = g.gamma_wu * g.lambda_wu
-        self._gl_wr = g.gamma_wr * g.lambda_wr
-        self._r_max = g.r_star_max
-        self._crab = g.sway_form == 1
-        self._dt_d = -1.0
-        self._Edu = self._Edr = 1.0
-        self._k = (g.k11, g.k12, g.k21, g.k22, g.k31, g.k32, g.k41, g.k42, g.m_u, g.m_r,
-                   1.0 / g.w_u, 1.0 / g.w_r, g.alpha_eps, g.dt_max)
-        # the auxiliary system's decay rates; 0 without an actuator model, so that the
-        # -k_xi xi terms of the control law vanish exactly (xi stays 0)
-        self._kx = (g.k_xi_u, g.k_xi_r) if self.actuator_model is not None else (0.0, 0.0)
-        self._dt_x = -1.0
-        self._Ex = (1.0, 1.0)
+    # ------------------------------------------------------------------ state, read back
+    @property
+    def W_u(self) -> list[float]:
+        return self.arrays.W_u.tolist()
 
-    # ------------------------------------------------------------------ logging
+    @property
+    def W_r(self) -> list[float]:
+        return self.arrays.W_r.tolist()
+
+    @property
+    def dhat_u(self) -> float:
+        return float(self.arrays.state[DHAT_U])
+
+    @property
+    def dhat_r(self) -> float:
+        return float(self.arrays.state[DHAT_R])
+
+    @property
+    def xi_u(self) -> float:
+        return float(self.arrays.state[XI_U])
+
+    @property
+    def xi_r(self) -> float:
+        return float(self.arrays.state[XI_R])
+
+    @property
+    def output(self) -> tuple[float, float]:
+        st = self.arrays.state
+        return float(st[OUT_U]), float(st[OUT_R])
+
     @property
     def signals(self) -> Signals:
-        s = Signals(zip(SIGNAL_NAMES, self._sig))
+        a = self.arrays
+        s = Signals(zip(SIGNAL_NAMES, a.signals.tolist()))
         s["dhat_u"] = self.dhat_u
         s["dhat_r"] = self.dhat_r
-        s["W_u_norm"] = _hypot(*self.W_u)
-        s["W_r_norm"] = _hypot(*self.W_r)
+        s["W_u_norm"] = math.hypot(*a.W_u.tolist())
+        s["W_r_norm"] = math.hypot(*a.W_r.tolist())
         s["xi_u"] = self.xi_u
         s["xi_r"] = self.xi_r
         return s
@@ -246,7 +464,6 @@ class BacksteppingController:
     # ------------------------------------------------------------------ control
     def compute(self, t: float, state: Sequence[float], dt: float, held: Sequence[float]) -> tuple[float, float]:
         x, y, psi, u, v, r = state
-        k11, k12, k21, k22, k31, k32, k41, k42, m_u, m_r, iw_u, iw_r, alpha_eps, dt_max = self._k
         try:
             xr, yr, xdr, ydr, _, _ = self.reference(t)
         except (ValueError, OverflowError, ArithmeticError):
@@ -258,154 +475,23 @@ class BacksteppingController:
             if not all(map(math.isfinite, vals)):
                 return self._fault()
             xe, ye, psi, u, v, r, xdr, ydr = clamp_inputs(xe, ye, psi, u, v, r, xdr, ydr)
+        dt_max = self._dt_max
         if not 0.0 < dt <= dt_max:
             dt = dt_max if dt > dt_max else 0.0
         self.samples += 1
-
-        # --- guidance, eq. (12)-(13)
-        c = k11 + k12 / _sqrt(xe * xe + ye * ye + self._d2)
-        if self._crab:
-            # sway term evaluated at psi* instead of psi: alpha + v g_v(psi*) = a0, solved
-            # exactly: u* = sqrt(|a0|^2 - v^2), psi* = atan2(a0) - atan2(v, u*)
-            ax = xdr - c * xe
-            ay = ydr - c * ye
-            a2 = ax * ax + ay * ay
-            if a2 > alpha_eps * alpha_eps:
-                u2 = a2 - v * v
-                u_c = _sqrt(u2) if u2 > 0.0 else 0.0
-                psi_c = wrap_angle(_atan2(ay, ax) - _atan2(v, u_c))
-                self._psi_c = psi_c
-            else:
-                u_c = 0.0
-                psi_c = self._psi_c
-                if psi_c is None:
-                    psi_c = psi
-        else:
-            ax = xdr - c * xe + v * _sin(psi)      # - v g_v(psi) = (v sin psi, -v cos psi)
-            ay = ydr - c * ye - v * _cos(psi)
-            u_c = _sqrt(ax * ax + ay * ay)
-            if u_c > alpha_eps:
-                psi_c = _atan2(ay, ax)
-                self._psi_c = psi_c
-            else:
-                psi_c = self._psi_c
-                if psi_c is None:
-                    psi_c = psi
-        u_s, u_sd = self.filter_u.update(u_c, dt)
-        psi_s, psi_sd = self.filter_psi.update(psi_c, dt)
-        pe = psi - psi_s
-        if not -_PI < pe <= _PI:
-            pe = wrap_angle(pe)
-        r_c = -k31 * pe - k32 * pe / _sqrt(pe * pe + self._dp2) + psi_sd
-        rmax = self._r_max
-        if not -rmax <= r_c <= rmax:
-            r_c = rmax if r_c > 0.0 else -rmax
-        r_s, r_sd = self.filter_r.update(r_c, dt)
-
-        # --- velocity errors, eq. (14); with an actuator model (-aw variants) the law works
-        # on z = e - xi, xi the auxiliary system's state (docs/paper-mapping.md, "Anti-windup")
-        ue = e_u = u - u_s
-        re = e_r = r - r_s
-        if self.actuator_model is not None:
-            if dt > 0.0:
-                self._auxiliary(held, dt)
-            ue = e_u - self.xi_u
-            re = e_r - self.xi_r
-
-        # --- regressors, eq. (16)
-        S = self.network.activations((u, v, r))
-        cn = self.command_net
-        if cn is not None:
-            if held != self._held_key:
-                self._held_key = tuple(held)
-                self._Sp = self._command_regressors(held)
-            Spu, Spr = self._Sp
-            Su = S + Spu
-            Sr = S + Spr
-        else:
-            Su = Sr = S
-
-        tu = _tanh(ue * iw_u)
-        tr = _tanh(re * iw_r)
-
-        # --- adaptive laws, eq. (18)-(19), exact over dt for the errors held
-        Wu = self.W_u
-        Wr = self.W_r
-        if dt > 0.0:
-            g = self.gains
-            a = self._gl_wu * abs(ue) * dt
-            if a > 0.0:
-                E = _exp(-a)
-                k = (1.0 - E) / g.lambda_wu
-                if ue < 0.0:
-                    k = -k
-                Wu = [w * E + k * s for w, s in zip(Wu, Su)]
-                self.W_u = Wu
-            a = self._gl_wr * abs(re) * dt
-            if a > 0.0:
-                E = _exp(-a)
-                k = (1.0 - E) / g.lambda_wr
-                if re < 0.0:
-                    k = -k
-                Wr = [w * E + k * s for w, s in zip(Wr, Sr)]
-                self.W_r = Wr
-            if dt != self._dt_d:
-                self._dt_d = dt
-                self._Edu = _exp(-g.gamma_du * g.lambda_du * dt)
-                self._Edr = _exp(-g.gamma_dr * g.lambda_dr * dt)
-            E = self._Edu
-            du = self.dhat_u * E + (1.0 - E) * tu * ue / g.lambda_du
-            E = self._Edr
-            dr = self.dhat_r * E + (1.0 - E) * tr * re / g.lambda_dr
-            self.dhat_u = du if du < g.dhat_max else g.dhat_max
-            self.dhat_r = dr if dr < g.dhat_max else g.dhat_max
-
-        # --- control, eq. (17) (phi_r: + r*' - psi_e, see notes 3.6)
-        z2 = self._z2
-        kxu, kxr = self._kx
-        phi_u = m_u * (-k21 * ue - k22 * ue / _sqrt(ue * ue + z2) - sum(map(mul, Wu, Su))
-                       + u_sd - tu * self.dhat_u - kxu * self.xi_u)
-        phi_r = m_r * (-k41 * re - k42 * re / _sqrt(re * re + z2) - sum(map(mul, Wr, Sr))
-                       + r_sd - pe - tr * self.dhat_r - kxr * self.xi_r)
-        lim = self._lim_u
-        if not -lim <= phi_u <= lim:
-            phi_u = lim if phi_u > 0.0 else -lim if phi_u < 0.0 else self.output[0]
-        lim = self._lim_r
-        if not -lim <= phi_r <= lim:
-            phi_r = lim if phi_r > 0.0 else -lim if phi_r < 0.0 else self.output[1]
-        out = (phi_u, phi_r)
-        self.output = out
-        self._sig = (xr, yr, xe, ye, psi_c, psi_s, pe, u_c, u_s, u_sd, r_c, r_s, r_sd, e_u, e_r)
-        return out
-
-    def _auxiliary(self, held: Sequence[float], dt: float) -> None:
-        """xi' = -k_xi xi + (tau_hat - held)/m per channel, exact over dt for the deficit held
-        over the interval (ZOH): each step is a convex combination of xi and the deficit's
-        equilibrium (tau_hat - held)/(m k_xi), so |xi| stays within the larger of |xi(0)| and
-        the largest |tau_hat - held|/(m k_xi)."""
-        tau_u, tau_r = self.actuator_model.applied(held, dt)
-        kxu, kxr = self._kx
-        if dt != self._dt_x:
-            self._dt_x = dt
-            self._Ex = (_exp(-kxu * dt), _exp(-kxr * dt))
-        Eu, Er = self._Ex
-        g = self.gains
-        self.xi_u = self.xi_u * Eu + (1.0 - Eu) * (tau_u - held[0]) / (g.m_u * kxu)
-        self.xi_r = self.xi_r * Er + (1.0 - Er) * (tau_r - held[1]) / (g.m_r * kxr)
+        hu, hr = held
+        tau_u = tau_r = 0.0
+        if self.actuator_model is not None and dt > 0.0:
+            tau_u, tau_r = self.actuator_model.applied(held, dt)
+        a = self.arrays
+        return law(a.constants, a.grid, a.state, a.W_u, a.W_r, a.scratch, a.signals, float(xr), float(yr),
+                   float(xe), float(ye), float(psi), float(u), float(v), float(r), float(xdr), float(ydr),
+                   float(dt), float(hu), float(hr), float(tau_u), float(tau_r))
 
     def normalised_command(self, held: Sequence[float]) -> tuple[float, float]:
         """p = held / |tau_M(held)| per channel (+-1 at the bounds), clamped to +-1e6; NaN -> 0."""
-        hu, hr = held
-        pu = hu * (self._pos_u if hu >= 0.0 else self._neg_u)
-        pr = hr * (self._pos_r if hr >= 0.0 else self._neg_r)
-        pu = 0.0 if pu != pu else min(max(pu, -1e6), 1e6)
-        pr = 0.0 if pr != pr else min(max(pr, -1e6), 1e6)
-        return pu, pr
-
-    def _command_regressors(self, held) -> tuple[list[float], list[float]]:
-        pu, pr = self.normalised_command(held)
-        cn = self.command_net
-        return cn.activation1(pu), cn.activation1(pr)
+        K = self.arrays.constants
+        return (normalised(float(held[0]), K[POS_U], K[NEG_U]), normalised(float(held[1]), K[POS_R], K[NEG_R]))
 
     def _fault(self) -> tuple[float, float]:
         self.faults += 1

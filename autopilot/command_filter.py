@@ -34,77 +34,85 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["CommandFilter", "wrap_angle"]
+import numpy as np
+
+from autopilot.jit import kernel
+
+__all__ = ["CommandFilter", "wrap_angle", "filter_update"]
 
 _PI = math.pi
 _TWO_PI = 2.0 * math.pi
 
+# the filter's state, three floats: started (0/1), the last input x_c, the lag eps
+STARTED, XC, EPS = 0, 1, 2
 
+
+@kernel
 def wrap_angle(a: float) -> float:
     """Wrap an angle to (-pi, pi]."""
     if -_PI < a <= _PI:
         return a
-    a = math.fmod(a + _PI, _TWO_PI)
+    a = np.fmod(a + _PI, _TWO_PI)  # C fmod, as math.fmod (numba has no math.fmod)
     if a <= 0.0:
         a += _TWO_PI
     return a - _PI
 
 
+@kernel
+def filter_update(st, i, T, x_c, dt, angle):
+    """One update of the filter whose state is ``st[i:i+3]`` (STARTED, XC, EPS) with time
+    constant ``T``: returns ``(x_f, x_f')``, exact for an input linear between samples."""
+    if st[i + STARTED] == 0.0:
+        if angle:
+            x_c = wrap_angle(x_c)
+        st[i + STARTED] = 1.0
+        st[i + XC] = x_c
+        st[i + EPS] = 0.0
+        return x_c, 0.0
+    if angle:
+        x_c = wrap_angle(x_c)
+        inc = wrap_angle(x_c - st[i + XC])
+    else:
+        inc = x_c - st[i + XC]
+    st[i + XC] = x_c
+    if dt > 0.0:
+        sT = inc * T / dt
+        eps = sT + (st[i + EPS] - sT) * math.exp(-dt / T)
+    else:
+        eps = st[i + EPS] + inc
+    st[i + EPS] = eps
+    if angle:
+        x = wrap_angle(x_c - eps)
+    else:
+        x = x_c - eps
+    return x, eps / T
+
+
+def check_time_constant(time_constant) -> float:
+    T = float(time_constant)
+    if not (math.isfinite(T) and T > 0.0):
+        raise ValueError(f"CommandFilter: time constant must be a finite number > 0 s, got {time_constant!r}")
+    return T
+
+
 class CommandFilter:
     """``update(x_c, dt) -> (x_f, x_f_dot)``; initialises to the first input with derivative 0."""
 
-    __slots__ = ("time_constant", "angle", "x", "xdot", "_eps", "_xc", "_dt", "_E", "_started")
+    __slots__ = ("time_constant", "angle", "x", "xdot", "state")
 
     def __init__(self, time_constant: float, angle: bool = False):
         self.retune(time_constant)
         self.angle = bool(angle)
         self.x = 0.0
         self.xdot = 0.0
-        self._eps = 0.0
-        self._xc = 0.0
-        self._dt = -1.0
-        self._E = 1.0
-        self._started = False
+        self.state = np.zeros(3)
 
     def retune(self, time_constant: float) -> None:
         """A new time constant from the next update on; the filter state is kept."""
-        T = float(time_constant)
-        if not (math.isfinite(T) and T > 0.0):
-            raise ValueError(f"CommandFilter: time constant must be a finite number > 0 s, got {time_constant!r}")
-        self.time_constant = T
-        self._dt = -1.0  # the cached exp(-dt/T) belongs to the old T
+        self.time_constant = check_time_constant(time_constant)
 
     def update(self, x_c: float, dt: float) -> tuple[float, float]:
-        if not self._started:
-            if self.angle:
-                x_c = wrap_angle(x_c)
-            self._started = True
-            self._xc = x_c
-            self._eps = 0.0
-            self.x = x_c
-            self.xdot = 0.0
-            return x_c, 0.0
-        T = self.time_constant
-        if self.angle:
-            x_c = wrap_angle(x_c)
-            inc = wrap_angle(x_c - self._xc)
-        else:
-            inc = x_c - self._xc
-        self._xc = x_c
-        if dt > 0.0:
-            if dt != self._dt:
-                self._dt = dt
-                self._E = math.exp(-dt / T)
-            sT = inc * T / dt
-            eps = sT + (self._eps - sT) * self._E
-        else:
-            eps = self._eps + inc
-        self._eps = eps
-        if self.angle:
-            x = wrap_angle(x_c - eps)
-        else:
-            x = x_c - eps
-        xdot = eps / T
+        x, xdot = filter_update(self.state, 0, self.time_constant, float(x_c), float(dt), self.angle)
         self.x = x
         self.xdot = xdot
         return x, xdot
@@ -112,4 +120,4 @@ class CommandFilter:
     @property
     def lag(self) -> float:
         """x_c - x_f at the last update (wrapped in angle mode)."""
-        return self._eps
+        return float(self.state[EPS])

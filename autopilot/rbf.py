@@ -11,6 +11,9 @@ Hot path: a network built by ``RBFNetwork.grid`` uses the separability of the Ga
 arbitrary list of centres evaluates each node directly.
 
 Node order of a grid: the last dimension varies fastest (C order, like itertools.product).
+
+The grid's activations are compiled kernels (`gaussians`, `grid3`), the one form that the
+controller's law (`autopilot.backstepping.law`) and ``activations`` both run.
 """
 from __future__ import annotations
 
@@ -18,15 +21,47 @@ import itertools
 import math
 from typing import Sequence
 
-__all__ = ["RBFNetwork"]
+import numpy as np
+
+from autopilot.jit import kernel
+
+__all__ = ["RBFNetwork", "gaussians", "grid3"]
 
 _exp = math.exp
+
+
+@kernel
+def gaussians(axis, x, inv, out, at):
+    """eq. (3) along one grid axis: ``out[at + j] = exp(-((x - c_j)/eps)^2)`` for the nodes c_j."""
+    for j in range(axis.shape[0]):
+        c = axis[j]
+        out[at + j] = math.exp((c - x) * (x - c) * inv)
+
+
+@kernel
+def grid3(a0, a1, a2, i0, i1, i2, x0, x1, x2, out, scratch):
+    """S of a 3-D grid into ``out[:n0 n1 n2]``: node (j0, j1, j2) is g0[j0] (g1[j1] g2[j2]);
+    ``scratch`` holds n0 + n1 + n2 + n1 n2 floats."""
+    n0, n1, n2 = a0.shape[0], a1.shape[0], a2.shape[0]
+    gaussians(a0, x0, i0, scratch, 0)
+    gaussians(a1, x1, i1, scratch, n0)
+    gaussians(a2, x2, i2, scratch, n0 + n1)
+    g12 = n0 + n1 + n2
+    for j1 in range(n1):
+        p = scratch[n0 + j1]
+        for j2 in range(n2):
+            scratch[g12 + j1 * n2 + j2] = p * scratch[n0 + n1 + j2]
+    n12 = n1 * n2
+    for j0 in range(n0):
+        p = scratch[j0]
+        for j in range(n12):
+            out[j0 * n12 + j] = p * scratch[g12 + j]
 
 
 class RBFNetwork:
     """Gaussian RBF vector S(xi), eq. (3)."""
 
-    __slots__ = ("centres", "spread", "dim", "size", "_inv", "_axes", "_inv_axes")
+    __slots__ = ("centres", "spread", "dim", "size", "_inv", "_axes", "_inv_axes", "_arrays", "_scratch")
 
     def __init__(self, centres: Sequence[Sequence[float]], spread: float | Sequence[float]):
         cs = [tuple(float(c) for c in mu) for mu in centres]
@@ -55,6 +90,8 @@ class RBFNetwork:
         self._inv = tuple(1.0 / (s * s) for s in spreads)  # 1/eps_d^2
         self._axes: tuple[tuple[float, ...], ...] | None = None
         self._inv_axes: tuple[float, ...] | None = None
+        self._arrays: tuple[np.ndarray, ...] = ()
+        self._scratch = None
 
     @classmethod
     def grid(cls, ranges: Sequence[tuple[float, float]], nodes_per_dim: int | Sequence[int],
@@ -82,6 +119,8 @@ class RBFNetwork:
         net = cls(list(itertools.product(*axes)), spread)
         net._axes = tuple(axes)
         net._inv_axes = net._inv
+        net._arrays = tuple(np.array(a) for a in axes)
+        net._scratch = np.empty(sum(counts) + (counts[1] * counts[2] if len(counts) == 3 else 0))
         return net
 
     def __len__(self) -> int:
@@ -99,18 +138,12 @@ class RBFNetwork:
         if axes is not None:
             inv = self._inv_axes
             if self.dim == 3:
-                a0, a1, a2 = axes
+                out = np.empty(self.size)
                 x0, x1, x2 = xi
-                i0, i1, i2 = inv
-                g0 = [_exp((c - x0) * (x0 - c) * i0) for c in a0]
-                g1 = [_exp((c - x1) * (x1 - c) * i1) for c in a1]
-                g2 = [_exp((c - x2) * (x2 - c) * i2) for c in a2]
-                g12 = [p * q for p in g1 for q in g2]
-                return [p * q for p in g0 for q in g12]
+                grid3(*self._arrays, *inv, float(x0), float(x1), float(x2), out, self._scratch)
+                return out.tolist()
             if self.dim == 1:
-                x0 = xi[0]
-                i0 = inv[0]
-                return [_exp((c - x0) * (x0 - c) * i0) for c in axes[0]]
+                return self.activation1(xi[0])
             out = [1.0]
             for x, ax, i in zip(xi, axes, inv):
                 g = [_exp((c - x) * (x - c) * i) for c in ax]
@@ -130,7 +163,9 @@ class RBFNetwork:
         """Fast path for a 1-D network: S(x) for a scalar x."""
         i0 = self._inv[0]
         if self._axes is not None:
-            return [_exp((c - x) * (x - c) * i0) for c in self._axes[0]]
+            out = np.empty(self.size)
+            gaussians(self._arrays[0], float(x), i0, out, 0)
+            return out.tolist()
         return [_exp((mu[0] - x) * (x - mu[0]) * i0) for mu in self.centres]
 
     def __repr__(self) -> str:

@@ -14,7 +14,7 @@ PURE = {  # layer 1
     "autopilot.params", "autopilot.reference", "autopilot.command_filter", "autopilot.rbf", "autopilot.backstepping",
     "autopilot.trigger", "autopilot.los_pid", "autopilot.variants", "autopilot.actuator_model", "autopilot.vehicle",
     "autopilot.guidance", "autopilot.geodesy", "autopilot.modes", "autopilot.parameters", "autopilot.fence",
-    "autopilot.battery", "autopilot.estimator", "autopilot.arming",
+    "autopilot.battery", "autopilot.estimator", "autopilot.arming", "autopilot.jit",
     "plant_sim.sensors", "plant_sim.thrusters",
     "bridge.config", "bridge.link.frames", "bridge.link.signing", "bridge.link.serialline", "bridge.record", "bridge.stopping", "bridge.progress",
 }

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import pytest
 
+from autopilot.backstepping import K41
 from autopilot.gcs_link import parse_endpoint
 from autopilot.geodesy import to_global
 from autopilot.ground_station import GroundStation
@@ -163,7 +164,7 @@ def test_parameter_write_takes_effect_at_the_next_control_step():
     value, = loop.send(loop.gcs.mav.param_set_encode(1, 1, b"BS_K41", 2.0, mavlink.MAV_PARAM_TYPE_REAL32))
     assert value.param_value == 2.0
     ap = loop.node.autopilot
-    assert ap.controller.gains.k41 == 2.0 and ap.controller._k[6] == 2.0
+    assert ap.controller.gains.k41 == 2.0 and ap.controller.arrays.constants[K41] == 2.0  # what the law reads
     loop.send(loop.gcs.mav.param_set_encode(1, 1, b"ET_H2_R", 0.5, mavlink.MAV_PARAM_TYPE_REAL32))
     assert ap.trigger_r.h2 == 0.5
     loop.send(loop.gcs.mav.param_set_encode(1, 1, b"NN_N_U", 5, mavlink.MAV_PARAM_TYPE_REAL32))
