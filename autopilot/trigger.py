@@ -45,10 +45,68 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
+from autopilot.jit import kernel
+
 __all__ = ["DynamicTrigger", "NoiseAwareTrigger", "StaticTrigger", "PeriodicTrigger", "make_trigger_pair",
-           "retune_trigger_pair"]
+           "retune_trigger_pair", "dynamic_decide", "static_decide"]
 
 _DWELL_TOL = 1e-9  # s: float noise in sample times must not block an event exactly at the dwell
+
+# the dynamic trigger's constants and state, one float array each per channel
+H1, H2, H3, H4, ABS, DWELL = range(6)
+STARTED, ETA, G, FORCED, T_LAST, CLAMPS = range(6)
+# the static trigger's constants (its state: STARTED, T_LAST as above)
+RELATIVE = 0
+
+
+@kernel
+def dynamic_decide(p, st, omega, held, t, dt):
+    """eq. (21)-(22) corrected, one channel, one sample: True to transmit ``omega`` now."""
+    h2a = p[H2] * abs(omega) + p[ABS]
+    if st[STARTED] == 0.0:
+        st[STARTED] = 1.0
+        st[T_LAST] = t
+        st[G] = h2a
+        return True
+    if dt > 0.0:
+        h1 = p[H1]
+        if h1 > 0.0:
+            E = math.exp(-h1 * dt)
+            F = -math.expm1(-h1 * dt) / h1
+        else:
+            E = 1.0
+            F = dt
+        eta = st[ETA] * E + st[G] * F
+        if eta < 0.0:
+            if st[FORCED] == 0.0:
+                st[CLAMPS] += 1.0
+            eta = 0.0
+        st[ETA] = eta
+    else:
+        eta = st[ETA]
+    g = h2a - p[H3] * abs(held - omega)
+    violated = eta + p[H4] * g < 0.0
+    if violated and t - st[T_LAST] >= p[DWELL] - _DWELL_TOL:
+        st[T_LAST] = t
+        st[G] = h2a
+        st[FORCED] = 0.0
+        return True
+    st[G] = g
+    st[FORCED] = 1.0 if violated else 0.0
+    return False
+
+
+@kernel
+def static_decide(p, st, omega, held, t):
+    """Fire when ``|held - omega| > relative |omega| + abs`` and the dwell has passed."""
+    if st[STARTED] == 0.0:
+        st[STARTED] = 1.0
+    elif not (abs(held - omega) > p[RELATIVE] * abs(omega) + p[ABS] and t - st[T_LAST] >= p[DWELL] - _DWELL_TOL):
+        return False
+    st[T_LAST] = t
+    return True
 
 
 def _nonneg(name: str, value: float, positive: bool = False) -> float:
@@ -59,14 +117,14 @@ def _nonneg(name: str, value: float, positive: bool = False) -> float:
 
 
 class _Base:
-    __slots__ = ("events", "t_last", "min_gap", "fired", "_started")
+    __slots__ = ("events", "t_last", "min_gap", "fired", "constants", "state")
 
     def _init_counters(self) -> None:
         self.events = 0
         self.t_last: float | None = None
         self.min_gap = math.inf
         self.fired = False
-        self._started = False
+        self.state = np.zeros(6)
 
     def _record(self, t: float) -> None:
         if self.t_last is not None:
@@ -76,35 +134,52 @@ class _Base:
         self.t_last = t
         self.events += 1
 
+    @property
+    def abs_threshold(self) -> float:
+        return float(self.constants[ABS])
+
+    @abs_threshold.setter
+    def abs_threshold(self, value: float) -> None:
+        self.constants[ABS] = value
+
+    @property
+    def dwell(self) -> float:
+        return float(self.constants[DWELL])
+
 
 class DynamicTrigger(_Base):
     """Girard-type dynamic trigger, eq. (21)-(22) corrected; see the module docstring."""
 
-    __slots__ = ("h1", "h2", "h3", "h4", "eta0", "abs_threshold", "dwell", "eta", "clamps",
-                 "_g", "_dt", "_E", "_F", "_forced")
+    __slots__ = ("eta0",)
 
     def __init__(self, h1: float, h2: float, h3: float, h4: float, eta0: float = 0.0,
                  abs_threshold: float = 0.0, dwell: float = 0.0):
+        self.constants = np.zeros(6)
         self.retune(h1, h2, h3, h4, abs_threshold, dwell)
         self.eta0 = _nonneg("DynamicTrigger.eta0", eta0)
         self._init_counters()
-        self.eta = self.eta0
-        self.clamps = 0
-        self._g = 0.0
-        self._dt = -1.0
-        self._E = 1.0
-        self._F = 0.0
-        self._forced = False
+        self.state[ETA] = self.eta0
 
     def retune(self, h1: float, h2: float, h3: float, h4: float, abs_threshold: float, dwell: float) -> None:
         """New constants from the next check on; eta and the event history are kept."""
-        self.h1 = _nonneg("DynamicTrigger.h1", h1)
-        self.h2 = _nonneg("DynamicTrigger.h2", h2)
-        self.h3 = _nonneg("DynamicTrigger.h3", h3, positive=True)
-        self.h4 = _nonneg("DynamicTrigger.h4", h4, positive=True)
-        self.abs_threshold = _nonneg("DynamicTrigger.abs_threshold", abs_threshold)
-        self.dwell = _nonneg("DynamicTrigger.dwell", dwell)
-        self._dt = -1.0  # the cached decay factors belong to the old h1
+        self.constants[:] = (_nonneg("DynamicTrigger.h1", h1), _nonneg("DynamicTrigger.h2", h2),
+                             _nonneg("DynamicTrigger.h3", h3, positive=True),
+                             _nonneg("DynamicTrigger.h4", h4, positive=True),
+                             _nonneg("DynamicTrigger.abs_threshold", abs_threshold),
+                             _nonneg("DynamicTrigger.dwell", dwell))
+
+    h1 = property(lambda self: float(self.constants[H1]))
+    h2 = property(lambda self: float(self.constants[H2]))
+    h3 = property(lambda self: float(self.constants[H3]))
+    h4 = property(lambda self: float(self.constants[H4]))
+
+    @property
+    def eta(self) -> float:
+        return float(self.state[ETA])
+
+    @property
+    def clamps(self) -> int:
+        return int(self.state[CLAMPS])
 
     @property
     def max_dt(self) -> float:
@@ -118,89 +193,58 @@ class DynamicTrigger(_Base):
         return (self.h2 * abs(omega) + self.abs_threshold + self.eta / self.h4) / self.h3
 
     def check(self, omega: float, held: float, t: float, dt: float) -> bool:
-        h2a = self.h2 * abs(omega) + self.abs_threshold
-        if not self._started:
-            self._started = True
+        fired = dynamic_decide(self.constants, self.state, float(omega), float(held), float(t), float(dt))
+        if fired:
             self._record(t)
-            self._g = h2a
-            self.fired = True
-            return True
-        if dt > 0.0:
-            if dt != self._dt:
-                self._dt = dt
-                h1 = self.h1
-                if h1 > 0.0:
-                    self._E = math.exp(-h1 * dt)
-                    self._F = -math.expm1(-h1 * dt) / h1
-                else:
-                    self._E = 1.0
-                    self._F = dt
-            eta = self.eta * self._E + self._g * self._F
-            if eta < 0.0:
-                if not self._forced:
-                    self.clamps += 1
-                eta = 0.0
-            self.eta = eta
-        else:
-            eta = self.eta
-        g = h2a - self.h3 * abs(held - omega)
-        violated = eta + self.h4 * g < 0.0
-        if violated and (self.t_last is None or t - self.t_last >= self.dwell - _DWELL_TOL):
-            self._record(t)
-            self._g = h2a
-            self._forced = False
-            self.fired = True
-            return True
-        self._g = g
-        self._forced = violated
-        self.fired = False
-        return False
+        self.fired = fired
+        return fired
 
 
 class StaticTrigger(_Base):
     """Fire when ``|held - omega| > relative |omega| + abs_threshold`` and the dwell has passed."""
 
-    __slots__ = ("relative", "abs_threshold", "dwell", "eta")
+    __slots__ = ()
+    eta = 0.0
 
     def __init__(self, relative: float, abs_threshold: float = 0.0, dwell: float = 0.0):
+        self.constants = np.zeros(6)
         self.retune(relative, abs_threshold, dwell)
-        self.eta = 0.0
         self._init_counters()
 
     def retune(self, relative: float, abs_threshold: float, dwell: float) -> None:
-        self.relative = _nonneg("StaticTrigger.relative", relative)
-        self.abs_threshold = _nonneg("StaticTrigger.abs_threshold", abs_threshold)
-        self.dwell = _nonneg("StaticTrigger.dwell", dwell)
+        self.constants[RELATIVE] = _nonneg("StaticTrigger.relative", relative)
+        self.constants[ABS] = _nonneg("StaticTrigger.abs_threshold", abs_threshold)
+        self.constants[DWELL] = _nonneg("StaticTrigger.dwell", dwell)
+
+    @property
+    def relative(self) -> float:
+        return float(self.constants[RELATIVE])
 
     def threshold(self, omega: float) -> float:
         return self.relative * abs(omega) + self.abs_threshold
 
     def check(self, omega: float, held: float, t: float, dt: float) -> bool:
-        if not self._started:
-            self._started = True
-        elif not (abs(held - omega) > self.relative * abs(omega) + self.abs_threshold
-                  and (self.t_last is None or t - self.t_last >= self.dwell - _DWELL_TOL)):
-            self.fired = False
-            return False
-        self._record(t)
-        self.fired = True
-        return True
+        fired = static_decide(self.constants, self.state, float(omega), float(held), float(t))
+        if fired:
+            self._record(t)
+        self.fired = fired
+        return fired
 
 
 class PeriodicTrigger(_Base):
     """Fires at every sample."""
 
-    __slots__ = ("eta",)
+    __slots__ = ()
+    eta = 0.0
 
     def __init__(self):
-        self.eta = 0.0
+        self.constants = np.zeros(6)
         self._init_counters()
 
     def threshold(self, omega: float) -> float:
         return 0.0
 
     def check(self, omega: float, held: float, t: float, dt: float) -> bool:
-        self._started = True
         self._record(t)
         self.fired = True
         return True
