@@ -38,11 +38,14 @@ from __future__ import annotations
 import math
 from typing import Callable, Sequence
 
+import numpy as np
+
 from autopilot.backstepping import Signals, check_bounds, clamp_inputs, inputs_in_limits
-from autopilot.command_filter import CommandFilter, wrap_angle
+from autopilot.command_filter import check_time_constant, filter_update, wrap_angle
+from autopilot.jit import kernel
 from autopilot.params import LosPidParams
 
-__all__ = ["LosPid"]
+__all__ = ["LosPid", "los_pid_law"]
 
 _DT_MAX = 0.5
 _CLIP = 5.0
@@ -50,6 +53,81 @@ _COG_MIN_SPEED2 = 0.05 ** 2  # (m/s)^2: below 5 cm/s (or when backing) steer on 
 
 LOS_SIGNAL_NAMES = ("x_r", "y_r", "x_e", "y_e", "psi_star", "psi_e", "u_star", "r_star", "u_e", "r_e",
                     "along_track", "cross_track", "psi_los", "crab")
+# the law's constants and state, one float array each per boat
+(LOOKAHEAD, K_ALONG, U_D_MAX, KP_U, KI_U, KD_U, I_MAX_U, KP_PSI, KI_PSI, KD_PSI, I_MAX_PSI, TF_LOS, TF_BETA,
+ LIM_U, LIM_R, N_CONSTANTS) = range(16)
+F_PSI, F_EU, F_BETA, I_U, I_PSI, CHI, HAS_CHI, OUT_U, OUT_R, N_STATE = 0, 3, 6, 9, 10, 11, 12, 13, 14, 15
+PSI_E = LOS_SIGNAL_NAMES.index("psi_e")
+
+
+@kernel
+def los_pid_law(p, st, sig, xr, yr, dx, dy, psi, u, v, r, xdr, ydr, dt):
+    """One sample of the LOS guidance and PID loops (module docstring) for one boat:
+    ``(phi_u, phi_r, ok)``; not ok (NaN out, impossible for finite input) keeps the last output."""
+    speed = math.sqrt(xdr * xdr + ydr * ydr)
+    if speed > 1e-6:
+        chi = math.atan2(ydr, xdr)
+        st[CHI] = chi
+        st[HAS_CHI] = 1.0
+    elif st[HAS_CHI] != 0.0:
+        chi = st[CHI]
+    else:
+        chi = math.atan2(-dy, -dx) if dx * dx + dy * dy > 1e-12 else psi
+        st[CHI] = chi
+        st[HAS_CHI] = 1.0
+    c, s = math.cos(chi), math.sin(chi)
+    along = c * dx + s * dy
+    cross = -s * dx + c * dy
+    psi_los = wrap_angle(chi + math.atan2(-cross, p[LOOKAHEAD]))
+    u_d = speed - p[K_ALONG] * along
+    u_d = 0.0 if u_d < 0.0 else p[U_D_MAX] if u_d > p[U_D_MAX] else u_d
+
+    # surge PID
+    e_u = u_d - u
+    st[I_U] = min(max(st[I_U] + p[KI_U] * e_u * dt, -p[I_MAX_U]), p[I_MAX_U])
+    phi_u = p[KP_U] * e_u + st[I_U]
+    if p[KD_U] > 0.0:
+        _, de = filter_update(st, F_EU, p[TF_LOS], e_u, dt, False)
+        phi_u += p[KD_U] * de
+
+    # heading PID on the filtered LOS heading
+    psi_d, psi_dd = filter_update(st, F_PSI, p[TF_LOS], psi_los, dt, True)
+    # crab-angle compensation: steer the heading psi_d* - beta_f so that the course over
+    # ground psi + beta follows psi_d*; beta = atan2(v, u) low-pass filtered (tf_beta)
+    beta = math.atan2(v, u) if u * u + v * v > _COG_MIN_SPEED2 and u > 0.0 else 0.0
+    beta_f, _ = filter_update(st, F_BETA, p[TF_BETA], beta, dt, True)
+    e_psi = wrap_angle(psi_d - beta_f - psi)
+    st[I_PSI] = min(max(st[I_PSI] + p[KI_PSI] * e_psi * dt, -p[I_MAX_PSI]), p[I_MAX_PSI])
+    phi_r = p[KP_PSI] * e_psi + st[I_PSI] + p[KD_PSI] * (psi_dd - r)
+
+    phi_u = min(max(phi_u, -p[LIM_U]), p[LIM_U])
+    phi_r = min(max(phi_r, -p[LIM_R]), p[LIM_R])
+    if phi_u != phi_u or phi_r != phi_r:  # cannot happen for finite input; belt and braces
+        return st[OUT_U], st[OUT_R], False
+    st[OUT_U] = phi_u
+    st[OUT_R] = phi_r
+    sig[0] = xr
+    sig[1] = yr
+    sig[2] = dx
+    sig[3] = dy
+    sig[4] = wrap_angle(psi_d - beta_f)
+    sig[5] = -e_psi
+    sig[6] = u_d
+    sig[7] = psi_dd
+    sig[8] = -e_u
+    sig[9] = r - psi_dd
+    sig[10] = along
+    sig[11] = cross
+    sig[12] = psi_los
+    sig[13] = beta_f
+    return phi_u, phi_r, True
+
+
+def _constants(q: LosPidParams, lim_u: float, lim_r: float) -> np.ndarray:
+    for T in (q.tf_los, q.tf_beta):
+        check_time_constant(T)
+    return np.array([q.lookahead, q.k_along, q.u_d_max, q.kp_u, q.ki_u, q.kd_u, q.i_max_u, q.kp_psi, q.ki_psi,
+                     q.kd_psi, q.i_max_psi, q.tf_los, q.tf_beta, lim_u, lim_r], dtype=float)
 
 
 class LosPid:
@@ -62,33 +140,38 @@ class LosPid:
         p = params if params is not None else LosPidParams()
         if not callable(reference):
             raise TypeError("reference must be callable: ref(t) -> (x_r, y_r, xd, yd, xdd, ydd)")
-        self.params = p
         self.reference = reference
         self.bounds_u = check_bounds(bounds_u, "bounds_u")
         self.bounds_r = check_bounds(bounds_r, "bounds_r")
         self._lim_u = _CLIP * max(-self.bounds_u[0], self.bounds_u[1])
         self._lim_r = _CLIP * max(-self.bounds_r[0], self.bounds_r[1])
-        self.filter_psi = CommandFilter(p.tf_los, angle=True)
-        self.filter_eu = CommandFilter(p.tf_los)
-        self.filter_beta = CommandFilter(p.tf_beta, angle=True)
-        self.i_u = 0.0
-        self.i_psi = 0.0
-        self._chi: float | None = None
+        self.constants = _constants(p, self._lim_u, self._lim_r)
+        self.params = p
+        self.state = np.zeros(N_STATE)
+        self.sig = np.zeros(len(LOS_SIGNAL_NAMES))
         self.faults = 0
         self.samples = 0
-        self.output = (0.0, 0.0)
-        self._sig: tuple = (0.0,) * len(LOS_SIGNAL_NAMES)
 
     def retune(self, params: LosPidParams) -> None:
         """New gains from the next ``compute`` on; integrators and filters keep their state."""
-        self.filter_psi.retune(params.tf_los)
-        self.filter_eu.retune(params.tf_los)
-        self.filter_beta.retune(params.tf_beta)
+        self.constants[:] = _constants(params, self._lim_u, self._lim_r)
         self.params = params
 
     @property
+    def output(self) -> tuple[float, float]:
+        return float(self.state[OUT_U]), float(self.state[OUT_R])
+
+    @property
+    def i_u(self) -> float:
+        return float(self.state[I_U])
+
+    @property
+    def i_psi(self) -> float:
+        return float(self.state[I_PSI])
+
+    @property
     def signals(self) -> Signals:
-        s = Signals(zip(LOS_SIGNAL_NAMES, self._sig))
+        s = Signals(zip(LOS_SIGNAL_NAMES, self.sig.tolist()))
         s.update(psi_star_c=s["psi_los"], u_star_c=s["u_star"], u_star_dot=0.0, r_star_c=s["r_star"],
                  r_star_dot=0.0, dhat_u=0.0, dhat_r=0.0, W_u_norm=0.0, W_r_norm=0.0,
                  i_u=self.i_u, i_psi=self.i_psi)
@@ -96,7 +179,6 @@ class LosPid:
 
     def compute(self, t: float, state: Sequence[float], dt: float, held: Sequence[float]) -> tuple[float, float]:
         x, y, psi, u, v, r = state
-        p = self.params
         try:
             xr, yr, xdr, ydr, _, _ = self.reference(t)
         except (ValueError, OverflowError, ArithmeticError):
@@ -111,48 +193,9 @@ class LosPid:
         if not 0.0 < dt <= _DT_MAX:
             dt = _DT_MAX if dt > _DT_MAX else 0.0
         self.samples += 1
-
-        speed = math.sqrt(xdr * xdr + ydr * ydr)
-        if speed > 1e-6:
-            chi = math.atan2(ydr, xdr)
-            self._chi = chi
-        elif self._chi is not None:
-            chi = self._chi
-        else:
-            chi = math.atan2(-dy, -dx) if dx * dx + dy * dy > 1e-12 else psi
-            self._chi = chi
-        c, s = math.cos(chi), math.sin(chi)
-        along = c * dx + s * dy
-        cross = -s * dx + c * dy
-        psi_los = wrap_angle(chi + math.atan2(-cross, p.lookahead))
-        u_d = speed - p.k_along * along
-        u_d = 0.0 if u_d < 0.0 else p.u_d_max if u_d > p.u_d_max else u_d
-
-        # surge PID
-        e_u = u_d - u
-        self.i_u = min(max(self.i_u + p.ki_u * e_u * dt, -p.i_max_u), p.i_max_u)
-        phi_u = p.kp_u * e_u + self.i_u
-        if p.kd_u > 0.0:
-            _, de = self.filter_eu.update(e_u, dt)
-            phi_u += p.kd_u * de
-
-        # heading PID on the filtered LOS heading
-        psi_d, psi_dd = self.filter_psi.update(psi_los, dt)
-        # crab-angle compensation: steer the heading psi_d* - beta_f so that the course over
-        # ground psi + beta follows psi_d*; beta = atan2(v, u) low-pass filtered (tf_beta)
-        beta = math.atan2(v, u) if u * u + v * v > _COG_MIN_SPEED2 and u > 0.0 else 0.0
-        beta_f, _ = self.filter_beta.update(beta, dt)
-        e_psi = wrap_angle(psi_d - beta_f - psi)
-        self.i_psi = min(max(self.i_psi + p.ki_psi * e_psi * dt, -p.i_max_psi), p.i_max_psi)
-        phi_r = p.kp_psi * e_psi + self.i_psi + p.kd_psi * (psi_dd - r)
-
-        phi_u = min(max(phi_u, -self._lim_u), self._lim_u)
-        phi_r = min(max(phi_r, -self._lim_r), self._lim_r)
-        if phi_u != phi_u or phi_r != phi_r:  # cannot happen for finite input; belt and braces
+        phi_u, phi_r, ok = los_pid_law(self.constants, self.state, self.sig, float(xr), float(yr), float(dx),
+                                       float(dy), float(psi), float(u), float(v), float(r), float(xdr), float(ydr),
+                                       float(dt))
+        if not ok:
             self.faults += 1
-            return self.output
-        out = (phi_u, phi_r)
-        self.output = out
-        self._sig = (xr, yr, dx, dy, wrap_angle(psi_d - beta_f), -e_psi, u_d, psi_dd, -e_u, r - psi_dd, along,
-                     cross, psi_los, beta_f)
-        return out
+        return phi_u, phi_r
