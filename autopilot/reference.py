@@ -6,16 +6,71 @@ floats. Only the position is tracked; the heading command comes from the guidanc
 
 Constructor parameters are floats or 2-tuples with float defaults, so that
 ``bridge.scenario`` can derive a validated TOML table from the signatures.
+
+The formulas are one compiled kernel, ``reference_at(code, p, t)`` over a kind's code and
+its parameter array ``p``: what a single run calls through each object, and what a
+campaign's batch loop calls for every boat.
 """
 from __future__ import annotations
 
 import math
 from typing import Any, Callable, Mapping
 
+import numpy as np
+
+from autopilot.jit import kernel
+
 __all__ = ["Circle", "Sinusoid", "FigureEight", "StraightLine", "REFERENCES", "make_reference", "reference_from",
-           "path_heading"]
+           "path_heading", "reference_at", "N_PARAMS"]
 
 RefSample = tuple[float, float, float, float, float, float]
+CIRCLE, SINUSOID, FIGURE_EIGHT, STRAIGHT_LINE = range(4)
+N_PARAMS = 7  # the longest parameter array (a sinusoid's)
+
+
+@kernel
+def reference_at(code, p, t):
+    """(x_r, y_r, xd, yd, xdd, ydd) at ``t`` of the reference of kind ``code`` with parameters ``p``
+    (each class's ``params``)."""
+    if code == CIRCLE:
+        cx, cy, radius, w, phase = p[0], p[1], p[2], p[3], p[4]
+        a = w * t + phase
+        c = math.cos(a)
+        s = math.sin(a)
+        rw = radius * w
+        rww = rw * w
+        return cx + radius * c, cy + radius * s, -rw * s, rw * c, -rww * c, -rww * s
+    if code == SINUSOID:
+        x0, y0, V, k, A, ch, sh = p[0], p[1], p[2], p[3], p[4], p[5], p[6]
+        s = V * t
+        ks = k * s
+        sk, ck = math.sin(ks), math.cos(ks)
+        c = A * sk
+        cd = A * k * V * ck
+        cdd = -A * k * k * V * V * sk
+        return (x0 + s * ch - c * sh, y0 + s * sh + c * ch,
+                V * ch - cd * sh, V * sh + cd * ch,
+                -cdd * sh, cdd * ch)
+    if code == FIGURE_EIGHT:
+        cx, cy, a, w = p[0], p[1], p[2], p[3]
+        b = 0.5 * a
+        w2 = 2.0 * w
+        s1, c1 = math.sin(w * t), math.cos(w * t)
+        s2, c2 = math.sin(w2 * t), math.cos(w2 * t)
+        return (cx + a * s1, cy + b * s2,
+                a * w * c1, b * w2 * c2,
+                -a * w * w * s1, -b * w2 * w2 * s2)
+    x0, y0, vx, vy = p[0], p[1], p[2], p[3]
+    return x0 + vx * t, y0 + vy * t, vx, vy, 0.0, 0.0
+
+
+class _Kernel:
+    """A reference evaluated by ``reference_at`` with the parameters in ``params``."""
+
+    __slots__ = ()
+
+    def __call__(self, t: float) -> RefSample:
+        return reference_at(self.code, self.params, float(t))
 
 
 def _finite(name: str, *values: float) -> None:
@@ -41,7 +96,7 @@ def path_heading(xd: float, yd: float, default: float = 0.0) -> float:
     return math.atan2(yd, xd)
 
 
-class Circle:
+class Circle(_Kernel):
     """Circle of ``radius`` (m) about ``center`` at constant ``speed`` (m/s).
 
     x_r = cx + R cos(w t + phase), y_r = cy + R sin(w t + phase), w = speed / R.
@@ -51,7 +106,8 @@ class Circle:
     """
 
     kind = "circle"
-    __slots__ = ("radius", "speed", "center", "phase", "_cx", "_cy", "_w")
+    code = CIRCLE
+    __slots__ = ("radius", "speed", "center", "phase", "_cx", "_cy", "_w", "params")
 
     def __init__(self, radius: float, speed: float, center: tuple[float, float] = (0.0, 0.0),
                  phase: float = 0.0):
@@ -63,21 +119,13 @@ class Circle:
         self.center = _pair("Circle.center", center)
         self._cx, self._cy = self.center
         self._w = speed / radius
-
-    def __call__(self, t: float) -> RefSample:
-        w = self._w
-        a = w * t + self.phase
-        c = math.cos(a)
-        s = math.sin(a)
-        rw = self.radius * w
-        rww = rw * w
-        return (self._cx + self.radius * c, self._cy + self.radius * s, -rw * s, rw * c, -rww * c, -rww * s)
+        self.params = np.array([self._cx, self._cy, radius, self._w, phase])
 
     def __repr__(self) -> str:
         return f"Circle(radius={self.radius}, speed={self.speed}, center={self.center}, phase={self.phase})"
 
 
-class Sinusoid:
+class Sinusoid(_Kernel):
     """Sinusoid about a straight line from ``start`` along ``heading`` (rad from North).
 
     Along-track s = speed t (``speed`` is the along-track speed, m/s; the speed over
@@ -86,7 +134,8 @@ class Sinusoid:
     """
 
     kind = "sinusoid"
-    __slots__ = ("amplitude", "wavelength", "speed", "heading", "start", "_k", "_ch", "_sh", "_x0", "_y0")
+    code = SINUSOID
+    __slots__ = ("amplitude", "wavelength", "speed", "heading", "start", "_k", "_ch", "_sh", "_x0", "_y0", "params")
 
     def __init__(self, amplitude: float, wavelength: float, speed: float,
                  heading: float = 0.0, start: tuple[float, float] = (0.0, 0.0)):
@@ -99,26 +148,14 @@ class Sinusoid:
         self._x0, self._y0 = self.start
         self._k = 2.0 * math.pi / wavelength
         self._ch, self._sh = math.cos(heading), math.sin(heading)
-
-    def __call__(self, t: float) -> RefSample:
-        V, k, A = self.speed, self._k, self.amplitude
-        s = V * t
-        ks = k * s
-        sk, ck = math.sin(ks), math.cos(ks)
-        c = A * sk
-        cd = A * k * V * ck
-        cdd = -A * k * k * V * V * sk
-        ch, sh = self._ch, self._sh
-        return (self._x0 + s * ch - c * sh, self._y0 + s * sh + c * ch,
-                V * ch - cd * sh, V * sh + cd * ch,
-                -cdd * sh, cdd * ch)
+        self.params = np.array([self._x0, self._y0, speed, self._k, amplitude, self._ch, self._sh])
 
     def __repr__(self) -> str:
         return (f"Sinusoid(amplitude={self.amplitude}, wavelength={self.wavelength}, speed={self.speed}, "
                 f"heading={self.heading}, start={self.start})")
 
 
-class FigureEight:
+class FigureEight(_Kernel):
     """Figure eight (1:2 Lissajous / lemniscate of Gerono shape) about ``center``.
 
     x_r = cx + size sin(w t), y_r = cy + (size / 2) sin(2 w t), w = 2 pi / period: lobes
@@ -127,7 +164,8 @@ class FigureEight:
     """
 
     kind = "figure_eight"
-    __slots__ = ("size", "period", "center", "_w", "_cx", "_cy")
+    code = FIGURE_EIGHT
+    __slots__ = ("size", "period", "center", "_w", "_cx", "_cy", "params")
 
     def __init__(self, size: float, period: float, center: tuple[float, float] = (0.0, 0.0)):
         size, period = float(size), float(period)
@@ -140,22 +178,13 @@ class FigureEight:
         self.center = _pair("FigureEight.center", center)
         self._cx, self._cy = self.center
         self._w = 2.0 * math.pi / period
-
-    def __call__(self, t: float) -> RefSample:
-        a, w = self.size, self._w
-        b = 0.5 * a
-        w2 = 2.0 * w
-        s1, c1 = math.sin(w * t), math.cos(w * t)
-        s2, c2 = math.sin(w2 * t), math.cos(w2 * t)
-        return (self._cx + a * s1, self._cy + b * s2,
-                a * w * c1, b * w2 * c2,
-                -a * w * w * s1, -b * w2 * w2 * s2)
+        self.params = np.array([self._cx, self._cy, size, self._w])
 
     def __repr__(self) -> str:
         return f"FigureEight(size={self.size}, period={self.period}, center={self.center})"
 
 
-class StraightLine:
+class StraightLine(_Kernel):
     """Straight line from ``start`` along ``heading`` (rad from North) at ``speed`` (m/s).
 
     All three have defaults (origin, North, 0.3 m/s) because ``start`` is a pair and
@@ -163,7 +192,8 @@ class StraightLine:
     """
 
     kind = "straight_line"
-    __slots__ = ("start", "heading", "speed", "_x0", "_y0", "_vx", "_vy")
+    code = STRAIGHT_LINE
+    __slots__ = ("start", "heading", "speed", "_x0", "_y0", "_vx", "_vy", "params")
 
     def __init__(self, start: tuple[float, float] = (0.0, 0.0), heading: float = 0.0, speed: float = 0.3):
         heading, speed = float(heading), float(speed)
@@ -172,9 +202,7 @@ class StraightLine:
         self.heading, self.speed = heading, speed
         self._x0, self._y0 = self.start
         self._vx, self._vy = speed * math.cos(heading), speed * math.sin(heading)
-
-    def __call__(self, t: float) -> RefSample:
-        return (self._x0 + self._vx * t, self._y0 + self._vy * t, self._vx, self._vy, 0.0, 0.0)
+        self.params = np.array([self._x0, self._y0, self._vx, self._vy])
 
     def __repr__(self) -> str:
         return f"StraightLine(start={self.start}, heading={self.heading}, speed={self.speed})"

@@ -152,7 +152,7 @@ def _simulate(scenarios: Sequence[Scenario], variant: str, progress: Callable[[f
             diverged |= outside_telemetry_limits(meas)
             fu, fr = ap.step(tt, meas, ref(tt) if tt != t else ref_t)  # the controller runs on the wire's clock
             if after:
-                pe = ap.controller.psi_e
+                pe = ap.psi_e
                 ok = np.isfinite(pe)
                 sum_psi2 += np.where(ok, pe * pe, 0.0)
                 n_psi += ok
