@@ -81,7 +81,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from autopilot.actuator_model import ActuatorModel
-from autopilot.command_filter import check_time_constant, filter_update, wrap_angle
+from autopilot.command_filter import FILTER_SIZE, check_time_constant, filter_update, forget_step, wrap_angle
 from autopilot.jit import kernel
 from autopilot.params import BacksteppingGains, RbfParams
 from autopilot.rbf import RBFNetwork, gaussians, grid3
@@ -103,10 +103,13 @@ PSI_E = SIGNAL_NAMES.index("psi_e")
 (K11, K12, K21, K22, K31, K32, K41, K42, M_U, M_R, IW_U, IW_R, ALPHA_EPS, D2, DP2, Z2, GL_WU, GL_WR, R_MAX, CRAB,
  LAMBDA_WU, LAMBDA_WR, LAMBDA_DU, LAMBDA_DR, GAMMA_DU, GAMMA_DR, DHAT_MAX, KX_U, KX_R, LIM_U, LIM_R, POS_U, NEG_U,
  POS_R, NEG_R, TF_U, TF_PSI, TF_R, N_CONSTANTS) = range(39)
-# its state, one float array per boat: the three command filters (3 floats each, see
-# command_filter.filter_update), the held heading command, xi and the last output
-(DHAT_U, DHAT_R, F_U, F_PSI, F_R, PSI_C, HAS_PSI_C, XI_U, XI_R, OUT_U, OUT_R, N_STATE) = (0, 1, 2, 5, 8, 11, 12, 13,
-                                                                                           14, 15, 16, 17)
+# its state, one float array per boat: the three command filters (FILTER_SIZE floats each,
+# see command_filter.filter_update), the held heading command, xi, the last output, and the
+# factors exp(-gamma lambda dt) of the dhat laws and exp(-k_xi dt) of xi with the dt they
+# belong to (DT_D, DT_X < 0: stale)
+(DHAT_U, DHAT_R, PSI_C, HAS_PSI_C, XI_U, XI_R, OUT_U, OUT_R, DT_D, E_DU, E_DR, DT_X, E_XU, E_XR) = range(14)
+F_U, F_PSI, F_R = 14, 14 + FILTER_SIZE, 14 + 2 * FILTER_SIZE
+N_STATE = 14 + 3 * FILTER_SIZE
 
 
 def check_bounds(bounds, name: str) -> tuple[float, float]:
@@ -222,8 +225,12 @@ def law(K, N, st, W_u, W_r, S, sig, xr, yr, xe, ye, psi, u, v, r, xdr, ydr, dt, 
     kxr = K[KX_R]
     if kxu > 0.0:
         if dt > 0.0:
-            Eu = math.exp(-kxu * dt)
-            Er = math.exp(-kxr * dt)
+            if dt != st[DT_X]:
+                st[DT_X] = dt
+                st[E_XU] = math.exp(-kxu * dt)
+                st[E_XR] = math.exp(-kxr * dt)
+            Eu = st[E_XU]
+            Er = st[E_XR]
             st[XI_U] = st[XI_U] * Eu + (1.0 - Eu) * (tau_u - held_u) / (K[M_U] * kxu)
             st[XI_R] = st[XI_R] * Er + (1.0 - Er) * (tau_r - held_r) / (K[M_R] * kxr)
         ue = e_u - st[XI_U]
@@ -269,9 +276,13 @@ def law(K, N, st, W_u, W_r, S, sig, xr, yr, xe, ye, psi, u, v, r, xdr, ydr, dt, 
                 W_r[j] = W_r[j] * E + k * S[j]
             for j in range(nb, n):
                 W_r[j] = W_r[j] * E + k * S[j + n_p]
-        E = math.exp(-K[GAMMA_DU] * K[LAMBDA_DU] * dt)
+        if dt != st[DT_D]:
+            st[DT_D] = dt
+            st[E_DU] = math.exp(-K[GAMMA_DU] * K[LAMBDA_DU] * dt)
+            st[E_DR] = math.exp(-K[GAMMA_DR] * K[LAMBDA_DR] * dt)
+        E = st[E_DU]
         du = st[DHAT_U] * E + (1.0 - E) * tu * ue / K[LAMBDA_DU]
-        E = math.exp(-K[GAMMA_DR] * K[LAMBDA_DR] * dt)
+        E = st[E_DR]
         dr = st[DHAT_R] * E + (1.0 - E) * tr * re / K[LAMBDA_DR]
         st[DHAT_U] = du if du < K[DHAT_MAX] else K[DHAT_MAX]
         st[DHAT_R] = dr if dr < K[DHAT_MAX] else K[DHAT_MAX]
@@ -314,6 +325,12 @@ def law(K, N, st, W_u, W_r, S, sig, xr, yr, xe, ye, psi, u, v, r, xdr, ydr, dt, 
     sig[13] = e_u
     sig[14] = e_r
     return phi_u, phi_r
+
+
+def forget(st: np.ndarray) -> None:
+    """Mark every cached factor of the step stale (new constants)."""
+    st[DT_D] = st[DT_X] = -1.0
+    forget_step(st, F_U, F_PSI, F_R)
 
 
 def _grid_array(net: RBFNetwork, command: RBFNetwork | None) -> np.ndarray:
@@ -366,6 +383,7 @@ class LawArrays:
         self.constants = constants
         self.grid = grid
         self.state = np.zeros(N_STATE)
+        forget(self.state)
         self.W_u = np.zeros(n)
         self.W_r = np.zeros(n)
         self.scratch = np.zeros(n + n_p + n0 + n1 + n2 + n1 * n2)
@@ -405,6 +423,7 @@ class BacksteppingController:
         if keep is not None:
             arrays.state[:] = keep.state
             arrays.signals[:] = keep.signals
+            forget(arrays.state)
         self.arrays = arrays
 
     def retune(self, gains: BacksteppingGains, rbf: RbfParams | None = None) -> None:
@@ -418,6 +437,7 @@ class BacksteppingController:
             self._build_networks(rbf, keep=self.arrays)
         else:
             self.arrays.constants[:] = _constants(gains, self.bounds_u, self.bounds_r, self.actuator_model is not None)
+            forget(self.arrays.state)
 
     # ------------------------------------------------------------------ state, read back
     @property

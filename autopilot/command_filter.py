@@ -38,13 +38,15 @@ import numpy as np
 
 from autopilot.jit import kernel
 
-__all__ = ["CommandFilter", "wrap_angle", "filter_update"]
+__all__ = ["CommandFilter", "wrap_angle", "filter_update", "FILTER_SIZE", "forget_step"]
 
 _PI = math.pi
 _TWO_PI = 2.0 * math.pi
 
-# the filter's state, three floats: started (0/1), the last input x_c, the lag eps
-STARTED, XC, EPS = 0, 1, 2
+# the filter's state, five floats: started (0/1), the last input x_c, the lag eps, and
+# exp(-dt/T) with the dt it belongs to (DT_E < 0: not computed yet, or T changed)
+STARTED, XC, EPS, E, DT_E = 0, 1, 2, 3, 4
+FILTER_SIZE = 5
 
 
 @kernel
@@ -60,8 +62,8 @@ def wrap_angle(a: float) -> float:
 
 @kernel
 def filter_update(st, i, T, x_c, dt, angle):
-    """One update of the filter whose state is ``st[i:i+3]`` (STARTED, XC, EPS) with time
-    constant ``T``: returns ``(x_f, x_f')``, exact for an input linear between samples."""
+    """One update of the filter whose state is ``st[i:i+FILTER_SIZE]`` with time constant ``T``:
+    returns ``(x_f, x_f')``, exact for an input linear between samples."""
     if st[i + STARTED] == 0.0:
         if angle:
             x_c = wrap_angle(x_c)
@@ -76,8 +78,11 @@ def filter_update(st, i, T, x_c, dt, angle):
         inc = x_c - st[i + XC]
     st[i + XC] = x_c
     if dt > 0.0:
+        if dt != st[i + DT_E]:
+            st[i + DT_E] = dt
+            st[i + E] = math.exp(-dt / T)
         sT = inc * T / dt
-        eps = sT + (st[i + EPS] - sT) * math.exp(-dt / T)
+        eps = sT + (st[i + EPS] - sT) * st[i + E]
     else:
         eps = st[i + EPS] + inc
     st[i + EPS] = eps
@@ -86,6 +91,12 @@ def filter_update(st, i, T, x_c, dt, angle):
     else:
         x = x_c - eps
     return x, eps / T
+
+
+def forget_step(st, *filters: int) -> None:
+    """Mark the cached exp(-dt/T) of the filters at these offsets stale (their T changed)."""
+    for i in filters:
+        st[i + DT_E] = -1.0
 
 
 def check_time_constant(time_constant) -> float:
@@ -105,11 +116,14 @@ class CommandFilter:
         self.angle = bool(angle)
         self.x = 0.0
         self.xdot = 0.0
-        self.state = np.zeros(3)
+        self.state = np.zeros(FILTER_SIZE)
+        forget_step(self.state, 0)
 
     def retune(self, time_constant: float) -> None:
         """A new time constant from the next update on; the filter state is kept."""
         self.time_constant = check_time_constant(time_constant)
+        if hasattr(self, "state"):
+            forget_step(self.state, 0)
 
     def update(self, x_c: float, dt: float) -> tuple[float, float]:
         x, xdot = filter_update(self.state, 0, self.time_constant, float(x_c), float(dt), self.angle)

@@ -41,7 +41,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from autopilot.backstepping import Signals, check_bounds, clamp_inputs, inputs_in_limits
-from autopilot.command_filter import check_time_constant, filter_update, wrap_angle
+from autopilot.command_filter import FILTER_SIZE, check_time_constant, filter_update, forget_step, wrap_angle
 from autopilot.jit import kernel
 from autopilot.params import LosPidParams
 
@@ -56,7 +56,9 @@ LOS_SIGNAL_NAMES = ("x_r", "y_r", "x_e", "y_e", "psi_star", "psi_e", "u_star", "
 # the law's constants and state, one float array each per boat
 (LOOKAHEAD, K_ALONG, U_D_MAX, KP_U, KI_U, KD_U, I_MAX_U, KP_PSI, KI_PSI, KD_PSI, I_MAX_PSI, TF_LOS, TF_BETA,
  LIM_U, LIM_R, N_CONSTANTS) = range(16)
-F_PSI, F_EU, F_BETA, I_U, I_PSI, CHI, HAS_CHI, OUT_U, OUT_R, N_STATE = 0, 3, 6, 9, 10, 11, 12, 13, 14, 15
+I_U, I_PSI, CHI, HAS_CHI, OUT_U, OUT_R = range(6)
+F_PSI, F_EU, F_BETA = 6, 6 + FILTER_SIZE, 6 + 2 * FILTER_SIZE  # command_filter.filter_update's state
+N_STATE = 6 + 3 * FILTER_SIZE
 PSI_E = LOS_SIGNAL_NAMES.index("psi_e")
 
 
@@ -148,6 +150,7 @@ class LosPid:
         self.constants = _constants(p, self._lim_u, self._lim_r)
         self.params = p
         self.state = np.zeros(N_STATE)
+        forget_step(self.state, F_PSI, F_EU, F_BETA)
         self.sig = np.zeros(len(LOS_SIGNAL_NAMES))
         self.faults = 0
         self.samples = 0
@@ -155,6 +158,7 @@ class LosPid:
     def retune(self, params: LosPidParams) -> None:
         """New gains from the next ``compute`` on; integrators and filters keep their state."""
         self.constants[:] = _constants(params, self._lim_u, self._lim_r)
+        forget_step(self.state, F_PSI, F_EU, F_BETA)
         self.params = params
 
     @property

@@ -56,7 +56,9 @@ _DWELL_TOL = 1e-9  # s: float noise in sample times must not block an event exac
 
 # the dynamic trigger's constants and state, one float array each per channel
 H1, H2, H3, H4, ABS, DWELL = range(6)
-STARTED, ETA, G, FORCED, T_LAST, CLAMPS = range(6)
+# (state: STARTED, ETA, G, FORCED, T_LAST, CLAMPS, and the step factors E, F with the dt
+# they belong to, DT_EF < 0: stale)
+STARTED, ETA, G, FORCED, T_LAST, CLAMPS, DT_EF, E, F = range(9)
 # the static trigger's constants (its state: STARTED, T_LAST as above)
 RELATIVE = 0
 
@@ -71,14 +73,16 @@ def dynamic_decide(p, st, omega, held, t, dt):
         st[G] = h2a
         return True
     if dt > 0.0:
-        h1 = p[H1]
-        if h1 > 0.0:
-            E = math.exp(-h1 * dt)
-            F = -math.expm1(-h1 * dt) / h1
-        else:
-            E = 1.0
-            F = dt
-        eta = st[ETA] * E + st[G] * F
+        if dt != st[DT_EF]:
+            st[DT_EF] = dt
+            h1 = p[H1]
+            if h1 > 0.0:
+                st[E] = math.exp(-h1 * dt)
+                st[F] = -math.expm1(-h1 * dt) / h1
+            else:
+                st[E] = 1.0
+                st[F] = dt
+        eta = st[ETA] * st[E] + st[G] * st[F]
         if eta < 0.0:
             if st[FORCED] == 0.0:
                 st[CLAMPS] += 1.0
@@ -124,7 +128,8 @@ class _Base:
         self.t_last: float | None = None
         self.min_gap = math.inf
         self.fired = False
-        self.state = np.zeros(6)
+        self.state = np.zeros(9)
+        self.state[DT_EF] = -1.0
 
     def _record(self, t: float) -> None:
         if self.t_last is not None:
@@ -167,6 +172,8 @@ class DynamicTrigger(_Base):
                              _nonneg("DynamicTrigger.h4", h4, positive=True),
                              _nonneg("DynamicTrigger.abs_threshold", abs_threshold),
                              _nonneg("DynamicTrigger.dwell", dwell))
+        if hasattr(self, "state"):
+            self.state[DT_EF] = -1.0  # the cached factors belong to the old h1
 
     h1 = property(lambda self: float(self.constants[H1]))
     h2 = property(lambda self: float(self.constants[H2]))
