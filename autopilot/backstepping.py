@@ -1,6 +1,9 @@
-"""Adaptive neural backstepping trajectory-tracking law, eq. (9)-(19), in plain floats.
+"""Adaptive neural backstepping trajectory-tracking law, eq. (9)-(19): one compiled kernel, ``law``.
 
-One call of ``compute(t, state, dt, held)`` is one control sample:
+``law`` (`autopilot.jit`) computes one sample of one boat over its float arrays (LawArrays:
+constants, state, weights); ``BacksteppingController.compute(t, state, dt, held)`` calls it
+once per sample after its input guards, and a campaign's batch calls it for every boat
+(`bridge.campaign.control`). One sample:
 
 1. position error ``z_e = (x - x_r, y - y_r)``                               eq. (9)-(10)
 2. virtual velocity ``alpha = -k11 z_e - k12 z_e/sqrt(|z_e|^2+delta^2) - v g_v(psi) + p_r'``  eq. (12)
@@ -472,13 +475,14 @@ class BacksteppingController:
     @property
     def signals(self) -> Signals:
         a = self.arrays
+        st = a.state.tolist()
         s = Signals(zip(SIGNAL_NAMES, a.signals.tolist()))
-        s["dhat_u"] = self.dhat_u
-        s["dhat_r"] = self.dhat_r
-        s["W_u_norm"] = math.hypot(*a.W_u.tolist())
-        s["W_r_norm"] = math.hypot(*a.W_r.tolist())
-        s["xi_u"] = self.xi_u
-        s["xi_r"] = self.xi_r
+        s["dhat_u"] = st[DHAT_U]
+        s["dhat_r"] = st[DHAT_R]
+        s["W_u_norm"] = math.sqrt(a.W_u.dot(a.W_u))
+        s["W_r_norm"] = math.sqrt(a.W_r.dot(a.W_r))
+        s["xi_u"] = st[XI_U]
+        s["xi_r"] = st[XI_R]
         return s
 
     # ------------------------------------------------------------------ control

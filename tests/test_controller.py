@@ -361,7 +361,8 @@ def test_autopilot_never_imports_plant_sim():
 
 
 def test_step_stays_plain_floats_and_its_work_does_not_grow():
-    """The hot path in plain floats: one paper-variant step calls no numpy, returns floats,
+    """The hot path: Python floats into the compiled law and triggers (autopilot.jit) and back;
+    one paper-variant step calls no numpy, returns floats,
     and makes as many calls late in a run as early (an O(n) slip would show). Counted with
     sys.setprofile, not timed: its cost is in docs/benchmarks.md, measured beside its floor."""
     import sys
