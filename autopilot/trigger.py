@@ -50,15 +50,18 @@ import numpy as np
 from autopilot.jit import kernel
 
 __all__ = ["DynamicTrigger", "NoiseAwareTrigger", "StaticTrigger", "PeriodicTrigger", "make_trigger_pair",
-           "retune_trigger_pair", "dynamic_decide", "static_decide"]
+           "retune_trigger_pair", "dynamic_decide", "noise_aware_decide", "static_decide"]
 
 _DWELL_TOL = 1e-9  # s: float noise in sample times must not block an event exactly at the dwell
+NOISE_K = 3.0  # noise-aware trigger: standard deviations of omega's noise added to the threshold
+NOISE_TC = 1.0  # s, its averaging time constant
 
-# the dynamic trigger's constants and state, one float array each per channel
-H1, H2, H3, H4, ABS, DWELL = range(6)
+# the dynamic trigger's constants and state, one float array each per channel (BASE_ABS:
+# the noise-aware trigger's configured absolute term, ABS the one in use)
+H1, H2, H3, H4, ABS, DWELL, BASE_ABS = range(7)
 # (state: STARTED, ETA, G, FORCED, T_LAST, CLAMPS, and the step factors E, F with the dt
 # they belong to, DT_EF < 0: stale)
-STARTED, ETA, G, FORCED, T_LAST, CLAMPS, DT_EF, E, F = range(9)
+STARTED, ETA, G, FORCED, T_LAST, CLAMPS, DT_EF, E, F, NOISE_VAR, PREV, HAS_PREV = range(12)
 # the static trigger's constants (its state: STARTED, T_LAST as above)
 RELATIVE = 0
 
@@ -103,6 +106,20 @@ def dynamic_decide(p, st, omega, held, t, dt):
 
 
 @kernel
+def noise_aware_decide(p, st, omega, held, t, dt):
+    """The noise-aware trigger: omega's noise variance from its increments (EWMA of d^2/2 over
+    NOISE_TC), the absolute term raised by NOISE_K of its standard deviations, then
+    ``dynamic_decide``."""
+    if st[HAS_PREV] != 0.0 and dt > 0.0:
+        d = omega - st[PREV]
+        st[NOISE_VAR] += -math.expm1(-dt / NOISE_TC) * (0.5 * d * d - st[NOISE_VAR])
+        p[ABS] = p[BASE_ABS] + NOISE_K * math.sqrt(st[NOISE_VAR])
+    st[PREV] = omega
+    st[HAS_PREV] = 1.0
+    return dynamic_decide(p, st, omega, held, t, dt)
+
+
+@kernel
 def static_decide(p, st, omega, held, t):
     """Fire when ``|held - omega| > relative |omega| + abs`` and the dwell has passed."""
     if st[STARTED] == 0.0:
@@ -128,7 +145,7 @@ class _Base:
         self.t_last: float | None = None
         self.min_gap = math.inf
         self.fired = False
-        self.state = np.zeros(9)
+        self.state = np.zeros(12)
         self.state[DT_EF] = -1.0
 
     def _record(self, t: float) -> None:
@@ -159,7 +176,7 @@ class DynamicTrigger(_Base):
 
     def __init__(self, h1: float, h2: float, h3: float, h4: float, eta0: float = 0.0,
                  abs_threshold: float = 0.0, dwell: float = 0.0):
-        self.constants = np.zeros(6)
+        self.constants = np.zeros(7)
         self.retune(h1, h2, h3, h4, abs_threshold, dwell)
         self.eta0 = _nonneg("DynamicTrigger.eta0", eta0)
         self._init_counters()
@@ -167,11 +184,11 @@ class DynamicTrigger(_Base):
 
     def retune(self, h1: float, h2: float, h3: float, h4: float, abs_threshold: float, dwell: float) -> None:
         """New constants from the next check on; eta and the event history are kept."""
+        a = _nonneg("DynamicTrigger.abs_threshold", abs_threshold)
         self.constants[:] = (_nonneg("DynamicTrigger.h1", h1), _nonneg("DynamicTrigger.h2", h2),
                              _nonneg("DynamicTrigger.h3", h3, positive=True),
-                             _nonneg("DynamicTrigger.h4", h4, positive=True),
-                             _nonneg("DynamicTrigger.abs_threshold", abs_threshold),
-                             _nonneg("DynamicTrigger.dwell", dwell))
+                             _nonneg("DynamicTrigger.h4", h4, positive=True), a,
+                             _nonneg("DynamicTrigger.dwell", dwell), a)
         if hasattr(self, "state"):
             self.state[DT_EF] = -1.0  # the cached factors belong to the old h1
 
@@ -267,32 +284,25 @@ def retune_trigger_pair(trigger_u, trigger_r, p) -> None:
         trigger_r.retune(p.static_rel, p.abs_r, p.dwell)
 
 
-NOISE_K = 3.0  # noise-aware trigger: standard deviations of omega's noise added to the threshold
-NOISE_TC = 1.0  # s, its averaging time constant
-
-
 class NoiseAwareTrigger(DynamicTrigger):
     """DynamicTrigger whose absolute term grows with omega's measured noise; see the module docstring."""
 
-    __slots__ = ("base_abs", "noise_var", "_prev")
+    __slots__ = ()
 
-    def __init__(self, *args, **kwargs):
-        self.noise_var = 0.0
-        self._prev: float | None = None
-        super().__init__(*args, **kwargs)
+    @property
+    def base_abs(self) -> float:
+        return float(self.constants[BASE_ABS])
 
-    def retune(self, h1: float, h2: float, h3: float, h4: float, abs_threshold: float, dwell: float) -> None:
-        super().retune(h1, h2, h3, h4, abs_threshold, dwell)
-        self.base_abs = self.abs_threshold
+    @property
+    def noise_var(self) -> float:
+        return float(self.state[NOISE_VAR])
 
     def check(self, omega: float, held: float, t: float, dt: float) -> bool:
-        prev = self._prev
-        if prev is not None and dt > 0.0:
-            d = omega - prev
-            self.noise_var += -math.expm1(-dt / NOISE_TC) * (0.5 * d * d - self.noise_var)
-            self.abs_threshold = self.base_abs + NOISE_K * math.sqrt(self.noise_var)
-        self._prev = omega
-        return super().check(omega, held, t, dt)
+        fired = noise_aware_decide(self.constants, self.state, float(omega), float(held), float(t), float(dt))
+        if fired:
+            self._record(t)
+        self.fired = fired
+        return fired
 
 
 def make_trigger_pair(kind: str, params=None):

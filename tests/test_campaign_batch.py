@@ -2,8 +2,9 @@
 same scenario (the single-run core's campaign row, bridge.campaign.single): the same columns,
 equal events, set-points and divergence, RMS and every error metric to 1e-9, on sampled
 boats of every controller variant (drawn boats: mass, inertia, coefficients, the controller's
-model, seas with random multisines, currents, initial offsets, every reference kind, both
-guidance forms)."""
+model, the -aw variants' actuator model, seas with random multisines, currents, initial
+offsets, every reference kind, both guidance forms). Both run the same compiled kernels of
+the autopilot core; what differs is the plant's numpy cos/sin and the metric sums (~1e-15)."""
 from __future__ import annotations
 
 import math
@@ -12,7 +13,7 @@ import numpy as np
 import pytest
 
 from autopilot.reference import REFERENCES, reference_from
-from bridge.campaign.control import BATCH_VARIANTS as VARIANTS
+from autopilot.variants import VARIANTS
 from bridge.campaign import single, spec
 from bridge.campaign.engine import simulate
 from bridge.campaign.reference import BatchReference
@@ -23,12 +24,16 @@ name = "equal"
 scenario = "cs2-realistic"
 controllers = ["paper"]
 runs = 6
-seed = 0
+seed = 1
 
 [set]
 "scenario.duration" = 8.0
 "scenario.settle_time" = 3.0
 "controller.sway_form" = {sway_form}
+"autopilot.actuators.tc_u" = 0.25
+"autopilot.actuators.rate_r" = 3.0
+"autopilot.actuators.deadband_u" = 1.0
+"autopilot.actuators.step_u" = 0.5
 
 [vary."plant.overrides.m"]
 uniform = [0.7, 1.3]
@@ -53,6 +58,9 @@ integers = [0, 1000]
 
 [vary."plant.initial_state[1]"]
 uniform = [-1.0, 1.0]
+
+[vary."autopilot.actuators.time_scale"]
+uniform = [0.5, 2.0]
 
 [vary."trigger.dwell"]
 grid = [0.02, 0.08]

@@ -1,6 +1,5 @@
-"""Campaigns fly the realistic boat: runs with sensors, the estimator and thrusters, and every
-variant without a batch form (noise-aware, and whatever autopilot.variants.VARIANTS lists),
-go through the single-run core; thruster, sensor-grade, mass and path keys are drawn per run;
+"""Campaigns fly the realistic boat: runs with sensors, the estimator and thrusters go through
+the single-run core (every variant flies the ideal boat in the batch engine); thruster, sensor-grade, mass and path keys are drawn per run;
 a row equals its printed single re-run exactly; the report draws categories per category."""
 from __future__ import annotations
 
@@ -86,15 +85,11 @@ def test_realistic_keys_are_drawn_per_run(tmp_path):
     assert camp.draws[0]["sensors.seed"] != camp.draws[1]["sensors.seed"]
 
 
-def test_a_variant_without_batch_form_takes_the_single_path(tmp_path, monkeypatch):
+def test_every_variant_takes_the_batch_path_on_the_ideal_boat(tmp_path):
     text = HIL.replace('scenario = "cs2-hil"', 'scenario = "paper"').split("[vary.")[0]
-    camp = spec.load(_write(tmp_path, text.replace('["noise-aware", "paper"]', '["paper", "noise-aware"]')))
-    assert camp.paths == {"paper": "batch", "noise-aware": "single"}
-    assert camp.chunk_sizes == {"paper": 2, "noise-aware": 2}
-    # a variant added to the autopilot later is accepted as it is listed, and flown by the core
-    monkeypatch.setattr(variants, "VARIANTS", variants.VARIANTS + ("paper-new",))
-    camp = spec.load(_write(tmp_path, text.replace('["noise-aware", "paper"]', '["paper-new"]')))
-    assert camp.paths == {"paper-new": "single"}
+    listed = '["noise-aware", "paper"]'
+    camp = spec.load(_write(tmp_path, text.replace(listed, json.dumps(list(variants.VARIANTS)))))
+    assert camp.paths == {c: "batch" for c in variants.VARIANTS}  # no [sensors], no [thrusters]
 
 
 @pytest.fixture(scope="module")

@@ -1,9 +1,10 @@
-"""Every controller variant with a batch form over many boats: the autopilot core's own
-compiled kernels (`autopilot.backstepping.law`, `autopilot.los_pid.los_pid_law`,
-`autopilot.trigger.dynamic_decide` and `static_decide`) run in one compiled loop over boats.
+"""Every controller variant over many boats: the autopilot core's own compiled kernels
+(`autopilot.backstepping.law`, `autopilot.actuator_model.actuators_applied`,
+`autopilot.los_pid.los_pid_law`, `autopilot.trigger.dynamic_decide`, `noise_aware_decide` and
+`static_decide`) run in one compiled loop over boats.
 
-Each boat's controller and triggers are built by the core (`autopilot.variants.make_autopilot`
-from its scenario) and their arrays stacked into rows, one row per boat; nothing here is an
+Each boat's controller and triggers are built as its single run builds them
+(`autopilot.node.build_autopilot`) and their arrays stacked into rows, one row per boat; nothing here is an
 equation. A boat therefore computes exactly what its single run computes, bit for bit, with
 two differences by design: the single form's guards against non-finite input (fault
 counting, clamping beyond 1e6 m) are not run (a boat whose telemetry leaves the wire's
@@ -16,24 +17,24 @@ from typing import Sequence
 
 import numpy as np
 
+from autopilot.actuator_model import actuators_applied
 from autopilot.backstepping import PSI_E, law
 from autopilot.jit import kernel
 from autopilot.los_pid import PSI_E as LOS_PSI_E, LosPid, los_pid_law
-from autopilot.trigger import DynamicTrigger, StaticTrigger, dynamic_decide, static_decide
-from autopilot.variants import make_autopilot
+from autopilot.trigger import (DynamicTrigger, NoiseAwareTrigger, StaticTrigger, dynamic_decide, noise_aware_decide,
+                               static_decide)
+from autopilot.node import build_autopilot
 from bridge.scenario import Scenario
 
-# the variants of autopilot.variants with a batch form here (noise-aware, whose threshold
-# follows the measured noise, and the -aw variants, whose actuator model is not a kernel,
-# fly through the single-run core: bridge.campaign.single)
-BATCH_VARIANTS = ("paper", "no-sat-comp", "periodic", "static-trigger", "los-pid")
-DYNAMIC, STATIC, PERIODIC = 0, 1, 2
+DYNAMIC, NOISE_AWARE, STATIC, PERIODIC = 0, 1, 2, 3
 
 
 @kernel
 def _decide(kind, p, st, omega, held, t, dt):
     if kind == DYNAMIC:
         return dynamic_decide(p, st, omega, held, t, dt)
+    if kind == NOISE_AWARE:
+        return noise_aware_decide(p, st, omega, held, t, dt)
     if kind == STATIC:
         return static_decide(p, st, omega, held, t)
     return True
@@ -51,12 +52,16 @@ def _triggers(kind, PU, SU, PR, SR, i, ou, orr, hu, hr, t, dt, fu, fr):
 
 
 @kernel
-def _step_backstepping(K, N, ST, WU, WR, S, SIG, x, y, psi, u, v, r, ref, dt, hu, hr,
+def _step_backstepping(K, N, ST, WU, WR, S, AP, AS, SIG, x, y, psi, u, v, r, ref, dt, hu, hr,
                        kind, PU, SU, PR, SR, t, fu, fr):
+    aw = AP.shape[0] > 0  # the -aw variants: the actuator model of each boat (rows surge, yaw)
     for i in range(x.shape[0]):
         xr, yr = ref[0, i], ref[1, i]
+        tau_u = tau_r = 0.0
+        if aw and dt > 0.0:
+            tau_u, tau_r = actuators_applied(AP[i], AS[i], hu[i], hr[i], dt)
         ou, orr = law(K[i], N[i], ST[i], WU[i], WR[i], S[i], SIG[i], xr, yr, x[i] - xr, y[i] - yr, psi[i], u[i],
-                      v[i], r[i], ref[2, i], ref[3, i], dt, hu[i], hr[i], 0.0, 0.0)
+                      v[i], r[i], ref[2, i], ref[3, i], dt, hu[i], hr[i], tau_u, tau_r)
         _triggers(kind, PU, SU, PR, SR, i, ou, orr, hu, hr, t, dt, fu, fr)
 
 
@@ -82,13 +87,10 @@ class BatchAutopilot:
     heading errors of the step."""
 
     def __init__(self, scenarios: Sequence[Scenario], variant: str):
-        if variant not in BATCH_VARIANTS:
-            raise ValueError(f"variant {variant!r} has no batch form; expected one of {', '.join(BATCH_VARIANTS)}")
-        aps = [make_autopilot(variant, s.reference, s.gains, s.rbf, s.trigger, s.los_pid, s.bounds_u, s.bounds_r)
-               for s in scenarios]
+        aps = [build_autopilot(s, variant) for s in scenarios]  # what a single run builds
         first = aps[0].trigger_u
-        self.kind = DYNAMIC if isinstance(first, DynamicTrigger) else STATIC if isinstance(first, StaticTrigger) \
-            else PERIODIC
+        self.kind = NOISE_AWARE if isinstance(first, NoiseAwareTrigger) else DYNAMIC \
+            if isinstance(first, DynamicTrigger) else STATIC if isinstance(first, StaticTrigger) else PERIODIC
         self.triggers = tuple(np.stack([getattr(getattr(a, name), part) for a in aps])
                               for name in ("trigger_u", "trigger_r") for part in ("constants", "state"))
         self.los_pid = isinstance(aps[0].controller, LosPid)
@@ -97,8 +99,11 @@ class BatchAutopilot:
             self.sig = np.stack([a.controller.sig for a in aps])
         else:
             arrays = [a.controller.arrays for a in aps]
+            models = [a.controller.actuator_model for a in aps if a.controller.actuator_model is not None]
             self.law = tuple(_rows([getattr(a, name) for a in arrays], "rbf")
-                             for name in ("constants", "grid", "state", "W_u", "W_r", "scratch"))
+                             for name in ("constants", "grid", "state", "W_u", "W_r", "scratch")) \
+                + ((np.stack([m.constants for m in models]), np.stack([m.state for m in models])) if models
+                   else (np.zeros((0, 2, 10)), np.zeros((0, 2, 6))))
             self.sig = np.stack([a.signals for a in arrays])
         n = len(scenarios)
         self.held_u = np.zeros(n)

@@ -18,7 +18,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from bridge.campaign.control import BATCH_VARIANTS, BatchAutopilot
+from bridge.campaign.control import BatchAutopilot
 from bridge.campaign.plant import BatchPlant
 from bridge.campaign.reference import BatchReference
 from bridge.link.wire import phi_scale, usec
@@ -37,11 +37,9 @@ def check_uniform(scenarios: Sequence[Scenario]) -> None:
             raise ValueError(f"scenario.{name}: one value per batch, got {sorted(map(str, values))}")
 
 
-def refusal(scenarios: Sequence[Scenario], variant: str) -> str | None:
-    """Why the batch engine cannot fly these boats under ``variant`` (a campaign flies them with
-    the single-run core, bridge.campaign.single), or None when it can."""
-    if variant not in BATCH_VARIANTS:
-        return f"{variant} has no batch form"
+def refusal(scenarios: Sequence[Scenario]) -> str | None:
+    """Why the batch engine cannot fly these boats (a campaign flies them with the single-run
+    core, bridge.campaign.single), or None when it can: it flies every variant."""
     for s in scenarios:
         if s.sensing or s.thrusters is not None:
             return "the batch engine flies ground truth and instant thrusters, not [sensors] or [thrusters]"
@@ -82,7 +80,7 @@ def simulate(scenarios: Sequence[Scenario], variant: str,
     """Run every scenario under ``variant``; per-boat metrics (the keys of metrics.json).
     More than GROUP boats run as consecutive groups of at most GROUP."""
     check_uniform(scenarios)
-    why = refusal(scenarios, variant)
+    why = refusal(scenarios)
     if why is not None:
         raise ValueError(why)
     parts = []

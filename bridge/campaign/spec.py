@@ -30,8 +30,8 @@ that run i walks as i mod (grid size). Every run's scenario is validated as a sc
 is: a mistake names the campaign file, the key (and the run) and stops before anything runs.
 
 Each controller's runs take one of two paths (`paths`): the batch engine
-(bridge.campaign.engine, many boats at once) when the controller has a batch form and no run
-has [sensors] or [thrusters]; otherwise the single-run core (bridge.campaign.single: the
+(bridge.campaign.engine, many boats at once) when no run has [sensors] or [thrusters]
+(every controller variant has its batch form); otherwise the single-run core (bridge.campaign.single: the
 nodes of `msv-hil run --transport inprocess`, one run after another).
 """
 from __future__ import annotations
@@ -387,7 +387,7 @@ def validate_runs(camp: Campaign) -> dict:
     controller's path: "batch" when the batch engine can fly every run under it, else "single"."""
     from bridge.campaign.engine import check_uniform, refusal
     first = None
-    batchable = {c: True for c in camp.controllers}
+    batchable = True
     for i in range(camp.runs):
         try:
             sc = camp.scenario(i)
@@ -400,10 +400,9 @@ def validate_runs(camp: Campaign) -> dict:
             check_uniform([first, sc])
         except ValueError as exc:
             raise ConfigError(camp.file, "vary", str(exc)) from None
-        for c in camp.controllers:
-            if batchable[c] and refusal([sc], c) is not None:
-                batchable[c] = False
-    return {c: "batch" if batchable[c] else "single" for c in camp.controllers}
+        if batchable and refusal([sc]) is not None:
+            batchable = False
+    return {c: "batch" if batchable else "single" for c in camp.controllers}
 
 
 def _drawn_text(values: dict) -> str:
