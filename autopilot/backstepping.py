@@ -85,7 +85,7 @@ import numpy as np
 
 from autopilot.actuator_model import ActuatorModel
 from autopilot.command_filter import FILTER_SIZE, check_time_constant, filter_update, forget_step, wrap_angle
-from autopilot.jit import kernel
+from autopilot.jit import kernel, store
 from autopilot.params import BacksteppingGains, RbfParams
 from autopilot.rbf import RBFNetwork, gaussians, grid3
 
@@ -312,21 +312,7 @@ def law(K, N, st, W_u, W_r, S, sig, xr, yr, xe, ye, psi, u, v, r, xdr, ydr, dt, 
         phi_r = lim if phi_r > 0.0 else -lim if phi_r < 0.0 else st[OUT_R]
     st[OUT_U] = phi_u
     st[OUT_R] = phi_r
-    sig[0] = xr
-    sig[1] = yr
-    sig[2] = xe
-    sig[3] = ye
-    sig[4] = psi_c
-    sig[5] = psi_s
-    sig[6] = pe
-    sig[7] = u_c
-    sig[8] = u_s
-    sig[9] = u_sd
-    sig[10] = r_c
-    sig[11] = r_s
-    sig[12] = r_sd
-    sig[13] = e_u
-    sig[14] = e_r
+    store(sig, (xr, yr, xe, ye, psi_c, psi_s, pe, u_c, u_s, u_sd, r_c, r_s, r_sd, e_u, e_r))  # SIGNAL_NAMES
     return phi_u, phi_r
 
 
@@ -451,21 +437,10 @@ class BacksteppingController:
     def W_r(self) -> list[float]:
         return self.arrays.W_r.tolist()
 
-    @property
-    def dhat_u(self) -> float:
-        return float(self.arrays.state[DHAT_U])
-
-    @property
-    def dhat_r(self) -> float:
-        return float(self.arrays.state[DHAT_R])
-
-    @property
-    def xi_u(self) -> float:
-        return float(self.arrays.state[XI_U])
-
-    @property
-    def xi_r(self) -> float:
-        return float(self.arrays.state[XI_R])
+    dhat_u = property(lambda self: float(self.arrays.state[DHAT_U]))
+    dhat_r = property(lambda self: float(self.arrays.state[DHAT_R]))
+    xi_u = property(lambda self: float(self.arrays.state[XI_U]))
+    xi_r = property(lambda self: float(self.arrays.state[XI_R]))
 
     @property
     def output(self) -> tuple[float, float]:

@@ -12,3 +12,10 @@ from __future__ import annotations
 import numba
 
 kernel = numba.njit(cache=True, nogil=True)
+
+
+@kernel
+def store(out, values):
+    """``out[j] = values[j]`` for a tuple of floats (a kernel's signals)."""
+    for j in range(len(values)):
+        out[j] = values[j]

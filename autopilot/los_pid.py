@@ -42,7 +42,7 @@ import numpy as np
 
 from autopilot.backstepping import Signals, check_bounds, clamp_inputs, inputs_in_limits
 from autopilot.command_filter import FILTER_SIZE, check_time_constant, filter_update, forget_step, wrap_angle
-from autopilot.jit import kernel
+from autopilot.jit import kernel, store
 from autopilot.params import LosPidParams
 
 __all__ = ["LosPid", "los_pid_law"]
@@ -108,20 +108,8 @@ def los_pid_law(p, st, sig, xr, yr, dx, dy, psi, u, v, r, xdr, ydr, dt):
         return st[OUT_U], st[OUT_R], False
     st[OUT_U] = phi_u
     st[OUT_R] = phi_r
-    sig[0] = xr
-    sig[1] = yr
-    sig[2] = dx
-    sig[3] = dy
-    sig[4] = wrap_angle(psi_d - beta_f)
-    sig[5] = -e_psi
-    sig[6] = u_d
-    sig[7] = psi_dd
-    sig[8] = -e_u
-    sig[9] = r - psi_dd
-    sig[10] = along
-    sig[11] = cross
-    sig[12] = psi_los
-    sig[13] = beta_f
+    store(sig, (xr, yr, dx, dy, wrap_angle(psi_d - beta_f), -e_psi, u_d, psi_dd, -e_u, r - psi_dd, along, cross,
+                psi_los, beta_f))  # LOS_SIGNAL_NAMES
     return phi_u, phi_r, True
 
 
@@ -161,17 +149,9 @@ class LosPid:
         forget_step(self.state, F_PSI, F_EU, F_BETA)
         self.params = params
 
-    @property
-    def output(self) -> tuple[float, float]:
-        return float(self.state[OUT_U]), float(self.state[OUT_R])
-
-    @property
-    def i_u(self) -> float:
-        return float(self.state[I_U])
-
-    @property
-    def i_psi(self) -> float:
-        return float(self.state[I_PSI])
+    output = property(lambda self: (float(self.state[OUT_U]), float(self.state[OUT_R])))
+    i_u = property(lambda self: float(self.state[I_U]))
+    i_psi = property(lambda self: float(self.state[I_PSI]))
 
     @property
     def signals(self) -> Signals:

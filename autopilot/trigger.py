@@ -148,13 +148,17 @@ class _Base:
         self.state = np.zeros(12)
         self.state[DT_EF] = -1.0
 
-    def _record(self, t: float) -> None:
-        if self.t_last is not None:
-            gap = t - self.t_last
-            if gap < self.min_gap:
-                self.min_gap = gap
-        self.t_last = t
-        self.events += 1
+    def _outcome(self, fired: bool, t: float) -> bool:
+        """Count an event at ``t`` (and its gap) when the channel fired; returns ``fired``."""
+        if fired:
+            if self.t_last is not None:
+                gap = t - self.t_last
+                if gap < self.min_gap:
+                    self.min_gap = gap
+            self.t_last = t
+            self.events += 1
+        self.fired = fired
+        return fired
 
     @property
     def abs_threshold(self) -> float:
@@ -197,13 +201,8 @@ class DynamicTrigger(_Base):
     h3 = property(lambda self: float(self.constants[H3]))
     h4 = property(lambda self: float(self.constants[H4]))
 
-    @property
-    def eta(self) -> float:
-        return float(self.state[ETA])
-
-    @property
-    def clamps(self) -> int:
-        return int(self.state[CLAMPS])
+    eta = property(lambda self: float(self.state[ETA]))
+    clamps = property(lambda self: int(self.state[CLAMPS]))
 
     @property
     def max_dt(self) -> float:
@@ -217,11 +216,7 @@ class DynamicTrigger(_Base):
         return (self.h2 * abs(omega) + self.abs_threshold + self.eta / self.h4) / self.h3
 
     def check(self, omega: float, held: float, t: float, dt: float) -> bool:
-        fired = dynamic_decide(self.constants, self.state, float(omega), float(held), float(t), float(dt))
-        if fired:
-            self._record(t)
-        self.fired = fired
-        return fired
+        return self._outcome(dynamic_decide(self.constants, self.state, float(omega), float(held), float(t), float(dt)), t)
 
 
 class StaticTrigger(_Base):
@@ -248,11 +243,7 @@ class StaticTrigger(_Base):
         return self.relative * abs(omega) + self.abs_threshold
 
     def check(self, omega: float, held: float, t: float, dt: float) -> bool:
-        fired = static_decide(self.constants, self.state, float(omega), float(held), float(t))
-        if fired:
-            self._record(t)
-        self.fired = fired
-        return fired
+        return self._outcome(static_decide(self.constants, self.state, float(omega), float(held), float(t)), t)
 
 
 class PeriodicTrigger(_Base):
@@ -269,9 +260,7 @@ class PeriodicTrigger(_Base):
         return 0.0
 
     def check(self, omega: float, held: float, t: float, dt: float) -> bool:
-        self._record(t)
-        self.fired = True
-        return True
+        return self._outcome(True, t)
 
 
 def retune_trigger_pair(trigger_u, trigger_r, p) -> None:
@@ -289,20 +278,11 @@ class NoiseAwareTrigger(DynamicTrigger):
 
     __slots__ = ()
 
-    @property
-    def base_abs(self) -> float:
-        return float(self.constants[BASE_ABS])
-
-    @property
-    def noise_var(self) -> float:
-        return float(self.state[NOISE_VAR])
+    base_abs = property(lambda self: float(self.constants[BASE_ABS]))
+    noise_var = property(lambda self: float(self.state[NOISE_VAR]))
 
     def check(self, omega: float, held: float, t: float, dt: float) -> bool:
-        fired = noise_aware_decide(self.constants, self.state, float(omega), float(held), float(t), float(dt))
-        if fired:
-            self._record(t)
-        self.fired = fired
-        return fired
+        return self._outcome(noise_aware_decide(self.constants, self.state, float(omega), float(held), float(t), float(dt)), t)
 
 
 def make_trigger_pair(kind: str, params=None):
