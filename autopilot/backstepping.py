@@ -173,6 +173,34 @@ def normalised(held, pos, neg):
 
 
 @kernel
+def _adapt(W, S, e, gl, lam, dt, nb, n, shift):
+    """eq. (18) over dt, exact for the error ``e`` held: ``W <- W E + (1 - E) sign(e) S / lambda``
+    with ``E = exp(-gamma lambda |e| dt)``; the channel's regressor is ``S[:nb]`` then
+    ``S[nb + shift:n + shift]``."""
+    a = gl * abs(e) * dt
+    if a > 0.0:
+        E = math.exp(-a)
+        k = (1.0 - E) / lam
+        if e < 0.0:
+            k = -k
+        for j in range(nb):
+            W[j] = W[j] * E + k * S[j]
+        for j in range(nb, n):
+            W[j] = W[j] * E + k * S[j + shift]
+
+
+@kernel
+def _dot(W, S, nb, n, shift):
+    """W . S for one channel's regressor (as in ``_adapt``), summed in node order."""
+    acc = 0.0
+    for j in range(nb):
+        acc += W[j] * S[j]
+    for j in range(nb, n):
+        acc += W[j] * S[j + shift]
+    return acc
+
+
+@kernel
 def law(K, N, st, W_u, W_r, S, sig, xr, yr, xe, ye, psi, u, v, r, xdr, ydr, dt, held_u, held_r, tau_u, tau_r):
     """One sample of eq. (9)-(19) for one boat (see the module docstring): constants ``K``,
     network grid ``N`` (`LawArrays.grid`), state ``st``, weights ``W_u``, ``W_r``, scratch
@@ -261,24 +289,8 @@ def law(K, N, st, W_u, W_r, S, sig, xr, yr, xe, ye, psi, u, v, r, xdr, ydr, dt, 
 
     # --- adaptive laws, eq. (18)-(19), exact over dt for the errors held
     if dt > 0.0:
-        a = K[GL_WU] * abs(ue) * dt
-        if a > 0.0:
-            E = math.exp(-a)
-            k = (1.0 - E) / K[LAMBDA_WU]
-            if ue < 0.0:
-                k = -k
-            for j in range(n):
-                W_u[j] = W_u[j] * E + k * S[j]
-        a = K[GL_WR] * abs(re) * dt
-        if a > 0.0:
-            E = math.exp(-a)
-            k = (1.0 - E) / K[LAMBDA_WR]
-            if re < 0.0:
-                k = -k
-            for j in range(nb):
-                W_r[j] = W_r[j] * E + k * S[j]
-            for j in range(nb, n):
-                W_r[j] = W_r[j] * E + k * S[j + n_p]
+        _adapt(W_u, S, ue, K[GL_WU], K[LAMBDA_WU], dt, nb, n, 0)
+        _adapt(W_r, S, re, K[GL_WR], K[LAMBDA_WR], dt, nb, n, n_p)
         if dt != st[DT_D]:
             st[DT_D] = dt
             st[E_DU] = math.exp(-K[GAMMA_DU] * K[LAMBDA_DU] * dt)
@@ -291,18 +303,10 @@ def law(K, N, st, W_u, W_r, S, sig, xr, yr, xe, ye, psi, u, v, r, xdr, ydr, dt, 
         st[DHAT_R] = dr if dr < K[DHAT_MAX] else K[DHAT_MAX]
 
     # --- control, eq. (17) (phi_r: + r*' - psi_e, see notes 3.6)
-    WSu = 0.0
-    for j in range(n):
-        WSu += W_u[j] * S[j]
-    WSr = 0.0
-    for j in range(nb):
-        WSr += W_r[j] * S[j]
-    for j in range(nb, n):
-        WSr += W_r[j] * S[j + n_p]
     z2 = K[Z2]
-    phi_u = K[M_U] * (-K[K21] * ue - K[K22] * ue / math.sqrt(ue * ue + z2) - WSu
+    phi_u = K[M_U] * (-K[K21] * ue - K[K22] * ue / math.sqrt(ue * ue + z2) - _dot(W_u, S, nb, n, 0)
                       + u_sd - tu * st[DHAT_U] - kxu * st[XI_U])
-    phi_r = K[M_R] * (-K[K41] * re - K[K42] * re / math.sqrt(re * re + z2) - WSr
+    phi_r = K[M_R] * (-K[K41] * re - K[K42] * re / math.sqrt(re * re + z2) - _dot(W_r, S, nb, n, n_p)
                       + r_sd - pe - tr * st[DHAT_R] - kxr * st[XI_R])
     lim = K[LIM_U]
     if not -lim <= phi_u <= lim:
