@@ -2,16 +2,56 @@
 numba, so that one implementation runs both a single boat (called once per sample) and a
 campaign's batch (a compiled loop over boats, `bridge.campaign.control`).
 
-``kernel`` is ``numba.njit`` with the on-disk cache (a process loads the compiled code
-instead of compiling it again) and without fast-math: the arithmetic is IEEE, in the
-order written, with libm's exp/tanh/atan2, so a kernel's result equals the same
-expressions evaluated in CPython bit for bit.
+``@kernel`` compiles with ``numba.njit`` with the on-disk cache (a process loads the compiled
+code instead of compiling it again) and without fast-math: the arithmetic is IEEE, in the
+order written, with libm's exp/tanh/atan2, so a kernel's result equals the same expressions
+evaluated in CPython bit for bit.
+
+numba is imported when a kernel is first called, not when a module is imported: a process
+that never runs one (the plant, msv-bridge, msv-log, the launcher until it computes metrics)
+does not pay numba's import (a few tenths of a second). On that first call every kernel
+becomes a numba dispatcher and each module's global names of kernels are rebound to the
+dispatchers, so that kernels calling kernels compile as one program.
 """
 from __future__ import annotations
 
-import numba
+_KERNELS: list["Kernel"] = []
 
-kernel = numba.njit(cache=True, nogil=True)
+
+class Kernel:
+    """A function compiled on first use; calling it calls the compiled form."""
+
+    def __init__(self, fn):
+        self.fn = fn
+        self.compiled = None
+        self.__name__ = fn.__name__
+        self.__doc__ = fn.__doc__
+        self.__wrapped__ = fn
+        _KERNELS.append(self)
+
+    def __call__(self, *args):
+        compiled = self.compiled
+        if compiled is None:
+            _compile_all()
+            compiled = self.compiled
+        return compiled(*args)
+
+
+def _compile_all() -> None:
+    import numba
+
+    for k in _KERNELS:
+        if k.compiled is None:
+            k.compiled = numba.njit(cache=True, nogil=True)(k.fn)
+    for k in _KERNELS:
+        names = k.fn.__globals__
+        for name, value in list(names.items()):
+            if isinstance(value, Kernel):
+                names[name] = value.compiled
+
+
+def kernel(fn) -> Kernel:
+    return Kernel(fn)
 
 
 @kernel
