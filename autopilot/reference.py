@@ -72,6 +72,11 @@ class _Kernel:
     def __call__(self, t: float) -> RefSample:
         return reference_at(self.code, self.params, float(t))
 
+    def interpreted(self, t: float) -> RefSample:
+        """The same formulas run by the interpreter: for a few evaluations in a process that
+        runs no kernel (a scenario's validation), without starting numba."""
+        return tuple(float(v) for v in reference_at.__wrapped__(self.code, self.params, float(t)))
+
 
 def _finite(name: str, *values: float) -> None:
     for v in values:

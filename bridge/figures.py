@@ -36,7 +36,7 @@ def _style(results: list[RunResult]) -> list[dict]:
 
 def _reference_xy(result: RunResult, t: np.ndarray) -> np.ndarray:
     reference = reference_from(result.scenario.reference)
-    return np.array([reference(ti)[:2] for ti in t])
+    return np.array([reference.interpreted(ti)[:2] for ti in t])
 
 
 def draw(results: list[RunResult], out_dir: Path) -> list[Path]:

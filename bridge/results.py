@@ -57,7 +57,7 @@ class RunResult:
 def position_error(result: RunResult) -> np.ndarray:
     reference = reference_from(result.scenario.reference)
     s = result.states
-    xy_r = np.array([reference(t)[:2] for t in s["t"]])
+    xy_r = np.array([reference.interpreted(t)[:2] for t in s["t"]])  # no numba start in the launcher
     return np.hypot(s["x"] - xy_r[:, 0], s["y"] - xy_r[:, 1])
 
 

@@ -434,7 +434,7 @@ def _check_reference(sc: Scenario, file, key: str = "reference") -> None:
     l_pos, l_vel = TELEMETRY_LIMITS[0], TELEMETRY_LIMITS[3]
     n = REFERENCE_CHECKS - 1
     for i in range(n + 1):
-        x, y, xd, yd = ref(sc.duration * i / n)[:4]
+        x, y, xd, yd = ref.interpreted(sc.duration * i / n)[:4]
         if abs(x) <= l_pos and abs(y) <= l_pos and abs(xd) <= l_vel and abs(yd) <= l_vel:
             continue  # NaN fails too
         t = sc.duration * i / n

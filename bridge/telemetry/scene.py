@@ -194,8 +194,8 @@ class Scene:
                        color=Color(r=0.2, g=0.6, b=1.0, a=1.0))])]))]
         if self.reference is not None:
             n = int(REFERENCE_SPAN_S / REFERENCE_STEP_S)
-            path = [self.reference(max(0.0, t + k * REFERENCE_STEP_S))[:2] for k in range(-n, n + 1)]
-            x_r, y_r = self.reference(t)[:2]
+            path = [self.reference.interpreted(max(0.0, t + k * REFERENCE_STEP_S))[:2] for k in range(-n, n + 1)]
+            x_r, y_r = self.reference.interpreted(t)[:2]
             out.append((f"{base}/reference", SceneUpdate(entities=[SceneEntity(
                 timestamp=stamp, frame_id="ned", id=f"{base}/reference", lifetime=_FOREVER,
                 lines=[LinePrimitive(pose=_IDENTITY, thickness=1.5, scale_invariant=True,
