@@ -44,6 +44,15 @@ def build_autopilot(scenario: Scenario, variant: str, reference=None,
                           bounds_u=scenario.bounds_u, bounds_r=scenario.bounds_r)
 
 
+def warm_up(scenario: Scenario, variant: str) -> None:
+    """Start numba and load the compiled kernels ``variant`` runs, on a throwaway controller:
+    the first kernel call of a process takes up to a second (autopilot.jit), which must come
+    before the link goes live, not as a silence the plant's watchdog would see."""
+    ap = build_autopilot(scenario, variant)
+    ap.step(0.0, scenario.initial_state)
+    ap.step(scenario.sensor_period, scenario.initial_state)
+
+
 class AutopilotNode:
     """Runs one controller variant on the telemetry it is sent."""
 

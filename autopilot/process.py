@@ -35,7 +35,7 @@ from pathlib import Path
 
 from autopilot import gcs_service
 from autopilot.gcs_service import GcsService
-from autopilot.node import AutopilotNode
+from autopilot.node import AutopilotNode, warm_up
 from autopilot.telemetry import heartbeat_fields
 from autopilot.variants import VARIANTS
 from bridge.link.endpoints import open_link
@@ -158,6 +158,7 @@ def main(argv: list[str] | None = None) -> int:
         node.codec.sign(link_key)
     timeout = args.telemetry_timeout if args.telemetry_timeout is not None else sc.link.telemetry_timeout
     proc = AutopilotProcess(node, link, timeout, 1.0 / sc.link.heartbeat_rate, gcs, run_over(sc, args.clock, timeout))
+    warm_up(sc, args.controller)
     try:  # from the moment the handlers are set, a signal must find the records saved below
         go_live(args.cpu, f"{link.port}" + (f" GCS {gcs.link.port}" if gcs and gcs.link else ""),
                 normal_end=(signal.SIGTERM,))
