@@ -39,6 +39,11 @@ def _split(scs, parts: int):
     return [scs[i:i + k] for i in range(0, len(scs), k)]
 
 
+def _warm() -> None:
+    """Import the engine and load its compiled kernels (numba starts on the first call)."""
+    simulate([_scenario(2)] * 2, "paper")
+
+
 def batch_rates(quick: bool = False) -> dict:
     from distributed import Client, LocalCluster
     out = {"one_process": {}, "two_workers": {}}
@@ -46,7 +51,7 @@ def batch_rates(quick: bool = False) -> dict:
                            dashboard_address=None, silence_logs=40)
     client = Client(cluster)
     try:
-        client.run(lambda: __import__("bridge.campaign.engine"))  # imports done before timing
+        client.run(_warm)  # imports done and the kernels loaded before timing
         for n in BOATS:
             samples = _samples(n, quick)
             scs = [_scenario(samples)] * n
