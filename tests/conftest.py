@@ -4,6 +4,7 @@ sessions of the tests and of the processes they start use the loopback-only defa
 (multicast scouting off, tcp/127.0.0.1 endpoints): a developer's ZENOH_CONFIG is dropped."""
 import os
 
+import pytest
 from hypothesis import settings
 
 from bridge.telemetry.session import CONFIG_ENV
@@ -12,3 +13,21 @@ os.environ.pop(CONFIG_ENV, None)
 
 settings.register_profile("msv-hil", deadline=None)
 settings.load_profile("msv-hil")
+
+
+@pytest.fixture(scope="session", autouse=True)
+def compiled_kernels():
+    """Compile the autopilot core's kernels (autopilot.jit) once, before any test starts a
+    process: every process then loads them from numba's cache instead of compiling them
+    (about 15 s on a fresh clone, which a process waiting to go live must not spend)."""
+    from autopilot.node import warm_up
+    from autopilot.variants import VARIANTS
+    from bridge.campaign.engine import simulate
+    from bridge.scenario import load
+
+    sc = load("paper")
+    for variant in VARIANTS:
+        warm_up(sc, variant)
+    short = sc.with_duration(0.1, settle_time=0.05)
+    for variant in ("paper", "los-pid"):  # the batch engine's two loops
+        simulate([short, short], variant)
