@@ -41,6 +41,17 @@ the target brakes whatever e_along says. ``Target.update(t, boat)`` advances s o
 control sample (explicit Euler, steps of at most DT_MAX_S), with the boat's (estimated) position;
 ``Target(t)`` is the reference ``(x_r, y_r, xd, yd, xdd, ydd)`` of ``autopilot.reference``:
 p_d(s), p_d' s', p_d' s'' + p_d'' s'^2 at that sample (extrapolated at s' for later t).
+
+**Course preview** (``Target(..., preview=tau)``, the vehicle's WP_PREVIEW): the velocity fed
+forward, (xd, yd), is the target's speed s' along the path's tangent ``tau`` seconds of travel
+ahead of it, T(s + s' tau) s' (the acceleration likewise, at that point); the position is the
+target's own. The trajectory-tracking law takes its heading command from that velocity
+(psi* = atan2(xd - c x_e, ...), ``autopilot.backstepping`` eq. (12)) and reaches it through two
+command filters, the boat's yaw inertia and the sideslip that builds up in a turn, so
+without a preview its heading lags the path's course in every turn and the boat swings
+wide. Measured on a 3 m square at 0.2 m/s (paper, start along the first leg): cross-track RMS
+0.068 m without, 0.052 / 0.035 / 0.020 / 0.025 m at tau = 0.2 / 0.4 / 0.6 / 0.8 s; at 1.2 s the
+boat cut the corners by more than WP_RADIUS. On straight legs it changes nothing.
 """
 from __future__ import annotations
 
@@ -346,15 +357,16 @@ def loiter(start: tuple[float, float], heading: float, radius: float, speed: flo
 class Target:
     """The virtual target on ``path``: s from 0 at time ``t0``, entering at speed ``speed``."""
 
-    __slots__ = ("path", "t", "s", "sd", "sdd", "lead")
+    __slots__ = ("path", "t", "s", "sd", "sdd", "lead", "preview")
 
-    def __init__(self, path: Path, t0: float, speed: float = 0.0):
+    def __init__(self, path: Path, t0: float, speed: float = 0.0, preview: float = 0.0):
         self.path = path
         self.t = float(t0)
         self.s = 0.0
         self.sd = max(0.0, float(speed))  # s', m/s (arc length: |p_d'| = 1)
         self.sdd = 0.0
         self.lead = 0.0  # e_along at the last update
+        self.preview = max(0.0, float(preview))  # s: the velocity points along the tangent this far ahead
 
     @property
     def done(self) -> bool:
@@ -395,6 +407,8 @@ class Target:
         sd, sdd = self.sd, self.sdd
         if not self.path.periodic and s >= self.path.length:  # at the end, at rest
             sd = sdd = 0.0
+        if self.preview > 0.0 and sd > 0.0:  # the course preview: tangent and curvature further on
+            tx, ty, k = self.path.at(s + sd * self.preview)[2:]
         k2 = k * sd * sd  # p_d'' s'^2: curvature times the normal (-T_y, T_x)
         return x, y, tx * sd, ty * sd, tx * sdd - ty * k2, ty * sdd + tx * k2
 

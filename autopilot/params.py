@@ -325,6 +325,9 @@ class VehicleParams:
                          "(MAV_CMD_DO_CHANGE_SPEED changes it)", wire="REAL32")
     wp_radius: float = _p(0.5, "m", 0.01, 100.0, "a waypoint, guided target or home counts as reached "
                           "within this distance (MISSION_ITEM_REACHED, RTL then HOLD)", wire="REAL32")
+    wp_preview: float = _p(0.6, "s", 0.0, 1.0, "course preview of paths (autopilot.guidance): the reference's "
+                           "velocity points along the path this many seconds of travel ahead of the virtual target, so "
+                           "the heading leads into turns; 0 = off")
     loit_radius: float = _p(2.0, "m", 0.2, 100.0, "LOITER keeps the boat within this distance of its loiter "
                             "point, circling it at half this radius (autopilot.guidance.loiter)", wire="REAL32")
     fence_enable: int = _p(1, "1", 0, 1, "1: an uploaded geofence is checked at every telemetry sample "

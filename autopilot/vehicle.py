@@ -31,8 +31,9 @@ MANUAL), the plant gets zero set-points and the controller does not run.
 
 At every telemetry sample (``observe``, on the telemetry's clock) the vehicle drains its
 battery by the thrust held since the last sample, marks mission waypoints reached (within
-WP_RADIUS or past it, in order), ends RTL in HOLD on arrival, checks the geofence and the battery
-failsafe (each fires its action once, on entry: RTL or HOLD, parameters FENCE_ACTION and
+WP_RADIUS or past it, in order: across the line square to the leg through it, at a corner
+its bisector), ends RTL in HOLD on arrival, checks the geofence and the battery failsafe
+(each fires its action once, on entry: RTL or HOLD, parameters FENCE_ACTION and
 BATT_FS_LOW_ACT), and says "converged" once the boat has stayed within CONVERGED_M of the
 scenario's reference for CONVERGED_FOR_S. Changes of state are queued as (severity, text)
 ``notices`` for the ground station's STATUSTEXT, reached waypoints in ``reached``.
@@ -247,9 +248,10 @@ class Vehicle:
         radius = self.settings.wp_radius
         if self.mode == AUTO and self.mission_state == ACTIVE:
             seq, (wx, wy) = self.waypoints[self.next_wp]
-            (px, py) = self._leg_start
-            # within WP_RADIUS, or past it: across the line through it square to the leg (as ArduPilot)
-            if math.hypot(x - wx, y - wy) < radius or (x - wx) * (wx - px) + (y - wy) * (wy - py) > 0:
+            nx, ny = self._past_direction()
+            # within WP_RADIUS, or past it: across the line through it square to the leg (as ArduPilot),
+            # or at a corner the corner's bisector, which the path's turn crosses at its apex
+            if math.hypot(x - wx, y - wy) < radius or (x - wx) * nx + (y - wy) * ny > 0:
                 self._leg_start = (wx, wy)
                 self._reached_waypoint(seq)
         elif self.target is not None and math.hypot(x - self.target[0], y - self.target[1]) < radius:
@@ -262,6 +264,27 @@ class Vehicle:
         self._watch_fence(x, y)
         self._watch_battery()
         self._watch_convergence()
+
+    def _past_direction(self) -> Point:
+        """A boat at p is past the waypoint w flown to when (p - w) . n > 0: n along the leg into
+        it (the line square to the leg through it, ArduPilot's test), or, where the mission
+        turns there, the sum of the unit vectors along the legs in and out (the corner's bisector:
+        the turn cuts the corner, so a boat on it may never cross the square line)."""
+        wx, wy = self.waypoints[self.next_wp][1]
+        px, py = self._leg_start
+        ix, iy = wx - px, wy - py
+        n_in = math.hypot(ix, iy)
+        if n_in > 0.0:
+            ix, iy = ix / n_in, iy / n_in
+        if self.next_wp + 1 < len(self.waypoints) and n_in > 0.0:
+            cx, cy = self.waypoints[self.next_wp + 1][1]
+            ox, oy = cx - wx, cy - wy
+            n_out = math.hypot(ox, oy)
+            if n_out > 0.0:
+                bx, by = ix + ox / n_out, iy + oy / n_out
+                if math.hypot(bx, by) > 1e-6:  # not a reversal
+                    return bx, by
+        return ix, iy
 
     def _reached_waypoint(self, seq: int) -> None:
         self.reached.append(seq)
@@ -350,4 +373,4 @@ class Vehicle:
             self.loiter_point = path.point
         else:  # HOLD, GUIDED without target, MANUAL (the controller does not run)
             path = stop(here, course, speed)
-        self.reference = Target(path, self.t, speed)
+        self.reference = Target(path, self.t, speed, s.wp_preview)

@@ -168,3 +168,23 @@ def test_converged_only_after_staying_close_to_the_scenario_reference():
     _fly(hold, 10.0)
     assert not hold.converged and not any("Converged" in t for _, t in hold.notices)
     assert MANUAL not in (v.mode, hold.mode)
+
+
+@given(turn=st.floats(-2.8, 2.8).filter(lambda a: abs(a) > 0.1), inside=st.floats(0.0, 2.0), before=st.floats(0.05, 2.0))
+def test_a_corner_is_reached_where_the_boat_crosses_its_bisector_however_far_inside(turn, inside, before):
+    """A boat that cuts a corner (the path's turn does) reaches the waypoint on the corner's
+    bisector, even farther than WP_RADIUS inside it; not before it."""
+    import math
+    v = _vehicle(mode=AUTO, wp_radius=0.1)
+    corner = (5.0, 0.0)
+    after = (corner[0] + 5.0 * math.cos(turn), 5.0 * math.sin(turn))
+    v.set_mission([(1, corner), (2, after)])
+    # the bisector's inner side: halfway between -leg in and leg out
+    bx, by = -1.0 + math.cos(turn), math.sin(turn)
+    n = math.hypot(bx, by)
+    p = (corner[0] + inside * bx / n, inside * by / n)
+    back = (p[0] - before, p[1])  # a bit earlier along leg 1's direction: before the bisector
+    v.observe(1.0, (*back, 0.0, 0.0, 0.0, 0.0))
+    assert v.next_wp == 0 or math.dist(back, corner) < 0.1
+    v.observe(2.0, (p[0] + 1e-3 * math.cos(turn / 2), p[1] + 1e-3 * math.sin(turn / 2), 0.0, 0.0, 0.0, 0.0))
+    assert v.next_wp == 1 and list(v.reached) == [1]

@@ -43,6 +43,13 @@ def _guided_for_15_s(scenario, target):
     return rig, rig.vehicle
 
 
+def _bare(target: Target) -> Target:
+    """The same virtual target without the course preview."""
+    bare = Target(target.path, target.t, target.sd)
+    bare.s, bare.sdd = target.s, target.sdd
+    return bare
+
+
 def test_a_new_target_continues_from_the_virtual_target_and_a_repeated_one_changes_nothing(paper):
     rig, v = _guided_for_15_s(paper, (4.0, 0.0))
     first = v.reference
@@ -54,7 +61,13 @@ def test_a_new_target_continues_from_the_virtual_target_and_a_repeated_one_chang
     rig.position_target(4.0, 3.0)  # a new one, between two samples
     after = v.reference
     assert after is not first and after.path.end == pytest.approx((4.0, 3.0))
-    assert after(v.t)[:4] == pytest.approx(before[:4], abs=1e-9)  # same place and velocity: no restart
+    now = after(v.t)
+    assert now[:2] == pytest.approx(before[:2], abs=1e-9)  # same place and speed: no restart
+    assert math.hypot(*now[2:4]) == pytest.approx(math.hypot(*before[2:4]), abs=1e-9)
+    # the same course too, but for the course preview (WP_PREVIEW) that already looks into the new turn
+    turn = math.atan2(before[2] * now[3] - before[3] * now[2], before[2] * now[2] + before[3] * now[3])
+    assert 0.0 < turn < 0.2
+    assert _bare(after)(v.t)[:4] == pytest.approx(_bare(first)(v.t)[:4], abs=1e-9)  # without it: the same velocity
     rig.run(lambda: after.done, 60.0)
     assert after.done and math.dist(rig.position, (4.0, 3.0)) < 0.3
 

@@ -235,3 +235,32 @@ def test_after_a_gap_in_the_samples_the_target_moves_on_by_at_most_one_short_ste
     s = target.s
     target.update(600.0, (0.0, 0.0))  # ten minutes disarmed
     assert 0.0 < target.s - s <= 0.2 * 0.1 + 1e-12
+
+
+@settings(max_examples=100, deadline=None)
+@given(waypoints=points, heading=headings, s=st.floats(0.0, 1.0), speed=st.floats(0.0, 0.5), preview=st.floats(0.0, 1.0))
+def test_the_course_preview_keeps_the_targets_place_and_speed_and_looks_ahead_along_the_path(
+        waypoints, heading, s, speed, preview):
+    """With WP_PREVIEW the reference's velocity is the target's speed along the tangent a
+    preview ahead; its position is the target's, its speed unchanged; on a straight leg, and
+    with no preview, it is the plain derivative of the target's motion."""
+    path = legs((0.0, 0.0), waypoints, 0.5, 0.5, heading)
+    bare, ahead = Target(path, 0.0, speed), Target(path, 0.0, speed, preview)
+    bare.s = ahead.s = s * path.length
+    r0, r1 = bare(0.0), ahead(0.0)
+    assert r1[:2] == r0[:2]
+    assert math.hypot(*r1[2:4]) == pytest.approx(math.hypot(*r0[2:4]), abs=1e-12)
+    tx, ty = path.at(ahead.s + ahead.sd * preview)[2:4]
+    sd = 0.0 if ahead.s >= path.length and not path.periodic else ahead.sd
+    assert r1[2:4] == pytest.approx((tx * sd, ty * sd), abs=1e-12)
+    if preview == 0.0:
+        assert r1 == r0
+
+
+def test_the_course_preview_changes_nothing_on_a_straight_leg():
+    path = legs((0.0, 0.0), [(10.0, 0.0)], 0.2, 0.5)
+    bare, ahead = Target(path, 0.0, 0.2), Target(path, 0.0, 0.2, 0.6)
+    for k in range(1, 200):
+        bare.update(0.1 * k, (0.02 * k, 0.0))
+        ahead.update(0.1 * k, (0.02 * k, 0.0))
+        assert ahead(0.1 * k) == bare(0.1 * k)
