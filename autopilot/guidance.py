@@ -42,6 +42,15 @@ control sample (explicit Euler, steps of at most DT_MAX_S), with the boat's (est
 ``Target(t)`` is the reference ``(x_r, y_r, xd, yd, xdd, ydd)`` of ``autopilot.reference``:
 p_d(s), p_d' s', p_d' s'' + p_d'' s'^2 at that sample (extrapolated at s' for later t).
 
+**From rest** (``speed`` 0) the target starts U_top / K_S along the path (0.4 m at 0.2 m/s):
+where the update law, s' = U - K_S e_along = 0, holds it for a boat that stands still, so it
+waits there and moves off as the boat does. The law then sees a position error along the
+path from the first sample, |alpha| = c U / K_S (about 0.1 m/s), and its heading command
+atan2(alpha) - atan2(v, u*) is defined by the path, not by the sway the waves give a boat
+at rest (with the target at the boat, |alpha| is as small as v and psi* swings with it).
+Measured on 3 m squares from 8 headings (paper): mission time at worst 1.33 -> 1.27 x legs/speed,
+cross-track RMS at worst 0.21 -> 0.15 m.
+
 **Course preview** (``Target(..., preview=tau)``, the vehicle's WP_PREVIEW): the velocity fed
 forward, (xd, yd), is the target's speed s' along the path's tangent ``tau`` seconds of travel
 ahead of it, T(s + s' tau) s' (the acceleration likewise, at that point); the position is the
@@ -367,6 +376,8 @@ class Target:
         self.sdd = 0.0
         self.lead = 0.0  # e_along at the last update
         self.preview = max(0.0, float(preview))  # s: the velocity points along the tangent this far ahead
+        if self.sd == 0.0 and path.segments:  # from rest: where the update law holds a target for a still boat
+            self.s = min(path.top_speed / K_S, path.length)
 
     @property
     def done(self) -> bool:

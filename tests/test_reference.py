@@ -125,7 +125,7 @@ def test_returns_plain_floats():
 
 
 # ----------------------------------------------------------------------------- paths and the virtual target
-from autopilot.guidance import ACCEL_M_S2, BRAKE_M_S2, CORNER_SHARE, Target, legs, loiter, stop  # noqa: E402
+from autopilot.guidance import ACCEL_M_S2, BRAKE_M_S2, CORNER_SHARE, K_S, Target, legs, loiter, stop  # noqa: E402
 
 points = st.lists(st.tuples(st.floats(-20.0, 20.0, **finite), st.floats(-20.0, 20.0, **finite)), min_size=1, max_size=6)
 headings = st.one_of(st.none(), st.floats(-math.pi, math.pi, **finite))
@@ -264,3 +264,17 @@ def test_the_course_preview_changes_nothing_on_a_straight_leg():
         bare.update(0.1 * k, (0.02 * k, 0.0))
         ahead.update(0.1 * k, (0.02 * k, 0.0))
         assert ahead(0.1 * k) == bare(0.1 * k)
+
+
+@settings(max_examples=50, deadline=None)
+@given(length=st.floats(0.01, 20.0), course=st.floats(-math.pi, math.pi), speed=st.floats(0.05, 1.0))
+def test_from_rest_the_target_starts_where_the_update_law_holds_it_for_a_still_boat(length, course, speed):
+    """U/K_S along the path (or its end), and there it stays while the boat does not move."""
+    goal = (length * math.cos(course), length * math.sin(course))
+    path = legs((0.0, 0.0), [goal], speed, 0.5)
+    target = Target(path, 0.0)
+    start = min(speed / K_S, path.length)
+    assert target.s == pytest.approx(start) and target.sd == 0.0
+    for k in range(1, 200):
+        target.update(0.05 * k, (0.0, 0.0))
+        assert target.s == pytest.approx(start) and target.sd < 1e-12  # (a rounding of U - K_S U / K_S)
