@@ -42,7 +42,7 @@ control sample (explicit Euler, steps of at most DT_MAX_S), with the boat's (est
 ``Target(t)`` is the reference ``(x_r, y_r, xd, yd, xdd, ydd)`` of ``autopilot.reference``:
 p_d(s), p_d' s', p_d' s'' + p_d'' s'^2 at that sample (extrapolated at s' for later t).
 
-**From rest** (``speed`` 0) the target starts U_top / K_S along the path (0.4 m at 0.2 m/s):
+**From rest** (``speed`` below REST_M_S) the target starts U_top / K_S along the path (0.4 m at 0.2 m/s):
 where the update law, s' = U - K_S e_along = 0, holds it for a boat that stands still, so it
 waits there and moves off as the boat does. The law then sees a position error along the
 path from the first sample, |alpha| = c U / K_S (about 0.1 m/s), and its heading command
@@ -78,6 +78,8 @@ ACCEL_M_S2 = 0.04  # the target's speed changes at most this fast: cs2-hil's rev
 BRAKE_M_S2 = 2.0 * ACCEL_M_S2  # ... and slows at most this fast, when it waits for the boat
 CORNER_SHARE = 0.9  # a turn passes within this share of WP_RADIUS of its corner
 K_S = 0.5  # 1/s: along-path gain of the update law; a still boat holds the target U_d/K_S ahead
+REST_M_S = 0.05  # entered slower than this, a target starts from rest: a boat at rest that the waves move, or
+# whose first estimates of velocity are off (cs2-hil: 0.03 m/s surge in the first 0.1 s)
 DT_MAX_S = 0.1  # s: the longest step s is advanced over
 MIN_LEG_M = 1e-6  # shorter legs (repeated waypoints) are merged
 _STRAIGHT = 1e-6  # rad: turns smaller than this are none
@@ -376,7 +378,8 @@ class Target:
         self.sdd = 0.0
         self.lead = 0.0  # e_along at the last update
         self.preview = max(0.0, float(preview))  # s: the velocity points along the tangent this far ahead
-        if self.sd == 0.0 and path.segments:  # from rest: where the update law holds a target for a still boat
+        if self.sd < REST_M_S and path.segments:  # from rest: where the update law holds a target for a still boat
+            self.sd = 0.0
             self.s = min(path.top_speed / K_S, path.length)
 
     @property

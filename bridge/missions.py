@@ -103,45 +103,47 @@ def _legs_distance(points, x: float, y: float) -> float:
     return min(_Line(a, b).distance(x, y) for a, b in zip(points, points[1:]))
 
 
-def square(scenario: Scenario, heading_deg: float, leg: float = SQUARE_LEG_M) -> tuple[dict, np.ndarray, tuple]:
-    """A square mission of ``leg`` m legs from the boat at rest at the origin facing
-    ``heading_deg``: its figures, the track flown (x, y) and the path's legs."""
-    rig = Rig(scenario, math.radians(heading_deg))
-    rig.ready()
-    v = rig.vehicle
-    start = v.state[:2]
-    corners = [(leg, 0.0), (leg, leg), (0.0, leg), (0.0, 0.0)]
-    v.set_mission(list(enumerate(corners, 1)))
-    t0 = rig.t
-    assert v.start_mission(1)
-    rig.step()
-    target: Target = v.reference
-    path = target.path
-    first_line = next(i for i, seg in enumerate(path.segments) if isinstance(seg, _Line))
-    on_leg = path.starts[first_line]
-    track, closest = [], [math.inf] * len(corners)
-    captured: list[float] = []
-    cross: list[float] = []
-    legs_err: list[float] = []
-
-    def watch():
-        x, y = rig.position
+def square_figures(states: dict, log: dict, corners, variant_speed: float | None = None) -> tuple[dict, np.ndarray]:
+    """A square mission's figures from a run's records: the plant's truth (``states``) and the
+    autopilot's log (``log``), the mission set and started before its first sample. A Vehicle
+    replays the samples the autopilot observed (its estimate), so it flies the same path and
+    virtual target sample by sample and finds the same end of the mission; the cross-track
+    error is the truth's distance to that path from the first leg's capture (the target past
+    the start turn and the boat within CAPTURE_M of the path) to the last waypoint."""
+    from autopilot.params import VehicleParams
+    from autopilot.vehicle import Vehicle
+    v = Vehicle(lambda t: (0.0,) * 6, VehicleParams(), armed=True, mode=HOLD)
+    v.set_mission(list(enumerate(corners, 1)), speed=variant_speed)
+    assert v.start_mission(1)  # engaged at the first sample, as the autopilot's vehicle
+    est = np.column_stack([log[k] for k in ("x_hat", "y_hat", "psi_hat", "u_hat", "v_hat", "r_hat")])
+    truth = {round(t * 1e6): (x, y) for t, x, y in zip(states["t"], states["x"], states["y"])}
+    track, cross, legs_err, captured = [], [], [], []
+    closest = [math.inf] * len(corners)
+    target = path = start = t0 = t_end = on_leg = None
+    for t, sample in zip(log["t"], est):
+        v.observe(float(t), tuple(sample))
+        if target is None:
+            target, t0 = v.reference, float(t)
+            path, start = target.path, tuple(v.state[:2])
+            on_leg = path.starts[next(i for i, seg in enumerate(path.segments) if isinstance(seg, _Line))]
+        x, y = truth[round(t * 1e6)]  # the boat where the sample was taken
         track.append((x, y))
         for i, c in enumerate(corners):
             closest[i] = min(closest[i], math.hypot(x - c[0], y - c[1]))
         d = path.distance(x, y)
         if not captured and target.s >= on_leg and d < CAPTURE_M:
-            captured.append(rig.t)
+            captured.append(float(t))
         if captured:
             cross.append(d)
             legs_err.append(_legs_distance((start, *corners), x, y))
-
-    done = rig.run(lambda: v.mission_state == COMPLETE, 400.0, watch)
-    t_mission = rig.t - t0
+        if v.mission_state == COMPLETE:
+            t_end = float(t)
+            break
+    t_mission = (t_end if t_end is not None else float(log["t"][-1])) - t0
     drawn = sum(math.hypot(b[0] - a[0], b[1] - a[1]) for a, b in zip((start, *corners), corners))
     cross_a = np.array(cross) if cross else np.array([math.nan])
-    out = {
-        "heading_deg": heading_deg, "complete": done, "mission_time_s": t_mission,
+    return {
+        "complete": t_end is not None, "mission_time_s": t_mission,
         "legs_length_m": drawn, "path_length_m": path.length, "speed_m_s": v.speed,
         "time_over_legs_time": t_mission / (drawn / v.speed),
         "time_over_path_time": t_mission / (path.length / v.speed),
@@ -150,9 +152,28 @@ def square(scenario: Scenario, heading_deg: float, leg: float = SQUARE_LEG_M) ->
         "max_distance_to_legs_m": float(np.max(legs_err)) if legs_err else None,
         "corner_closest_m": closest, "wp_radius_m": v.settings.wp_radius,
         "corners_within_radius": all(c <= v.settings.wp_radius for c in closest),
-        "modes": rig.modes(),
-    }
-    return out, np.array(track), (start, *corners)
+    }, np.array(track)
+
+
+def _corners(leg: float) -> list[tuple[float, float]]:
+    return [(leg, 0.0), (leg, leg), (0.0, leg), (0.0, 0.0)]
+
+
+def square(scenario: Scenario, heading_deg: float, leg: float = SQUARE_LEG_M,
+           variant: str = "paper") -> tuple[dict, np.ndarray, tuple]:
+    """A square mission of ``leg`` m legs from the boat at rest at the origin facing
+    ``heading_deg``, set and started before the first sample (as ``square_across`` starts it):
+    its figures (``square_figures``), the track flown (x, y) and the mission's legs."""
+    rig = Rig(scenario, math.radians(heading_deg), variant)
+    v = rig.vehicle
+    corners = _corners(leg)
+    v.set_mission(list(enumerate(corners, 1)))
+    assert v.start_mission(1)
+    done = rig.run(lambda: v.mission_state == COMPLETE, 400.0 + 10.0)
+    fig, track = square_figures(rig.plant.states.arrays(), rig.node.log.arrays(), corners)
+    fig = {"heading_deg": heading_deg, **fig, "modes": rig.modes()}
+    assert done == fig["complete"]
+    return fig, track, ((0.0, 0.0), *corners)
 
 
 def guided(scenario: Scenario, rate_hz: float | None, goal=(3.0, 2.0), t_max: float = 120.0) -> dict:
@@ -227,6 +248,107 @@ def loiter(scenario: Scenario, duration: float = 120.0) -> tuple[dict, np.ndarra
             "circle_radius_m": 0.5 * radius, "rms_off_circle_m": float(np.sqrt(np.mean((d - 0.5 * radius) ** 2))),
             "modes": rig.modes()}, np.array(track)
 
+
+# -- across processes: msv-autopilot and msv-plant as `msv-hil run` starts them -------------------
+ACROSS_TIMEOUT_S = 240.0  # wall seconds a mission across processes may take
+
+
+def _start(module: str, args: list[str], cwd: Path):
+    """A child process (python -m module args) once it says READY; its stdout read on."""
+    import subprocess
+    import sys
+    import threading
+    p = subprocess.Popen([sys.executable, "-m", module, *args], cwd=cwd, stdout=subprocess.PIPE,
+                         stderr=subprocess.DEVNULL, text=True)
+    ready = threading.Event()
+
+    def pump():
+        for line in p.stdout:
+            if line.startswith("READY"):
+                ready.set()
+        ready.set()
+
+    threading.Thread(target=pump, daemon=True).start()
+    if not ready.wait(60.0) or p.poll() is not None:
+        p.kill()
+        raise RuntimeError(f"{module} did not start")
+    return p
+
+
+def square_across(scenario: str, heading_deg: float, clock: str, work: Path, variant: str = "paper",
+                  leg: float = SQUARE_LEG_M) -> dict:
+    """The square mission of ``square`` flown by msv-autopilot and msv-plant as two processes
+    on their UDP link (``clock`` "realtime": on the wall clock, or "lockstep"), uploaded and
+    started by a pymavlink ground station (MISSION_COUNT / MISSION_ITEM_INT in LOCAL_NED with
+    item 0 home, MAV_CMD_MISSION_START), from rest at the origin facing ``heading_deg``. The
+    figures are those of ``square``, from the processes' records: the plant's truth and the
+    autopilot's log, replayed through a Vehicle (the same path and virtual target, sample by
+    sample, as the autopilot's own) for the path, the capture and the end of the mission."""
+    import os
+    import re
+    import signal
+    import time
+    os.environ.setdefault("MAVLINK20", "1")
+    from pymavlink import mavutil
+    from bridge.link.transport import free_udp_ports
+    from bridge.record import load as load_records
+    sc = load(scenario)
+    work.mkdir(parents=True, exist_ok=True)
+    text = Path(sc.file).read_text()
+    text, n = re.subn(r"(?m)^initial_state\s*=.*$", f"initial_state = [0.0, 0.0, {math.radians(heading_deg)!r}, "
+                      "0.0, 0.0, 0.0]", text)
+    assert n == 1, "the scenario file has no initial_state line"
+    toml = work / "scenario.toml"
+    toml.write_text(text)
+    gcs_port, ap_port, plant_port = free_udp_ports(3)
+    common = ["--scenario", str(toml), "--clock", clock, "--duration", "600"]
+    root = Path(__file__).resolve().parents[1]
+    ap = _start("autopilot.process", [*common, "--controller", variant, "--port", str(ap_port), "--plant-port",
+                                      str(plant_port), "--out", str(work / "ap"), "--gcs", f"127.0.0.1:{gcs_port}",
+                                      "--mode", "HOLD"], root)
+    conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gcs_port}", source_system=255, source_component=190)
+    plant = None
+    try:
+        mav = mavutil.mavlink
+        assert conn.wait_heartbeat(timeout=20) is not None
+        deadline = time.monotonic() + ACROSS_TIMEOUT_S
+
+        def wait(kind, cond=lambda m: True):
+            while time.monotonic() < deadline:
+                m = conn.recv_match(type=kind, blocking=True, timeout=1.0)
+                if m is not None and cond(m):
+                    return m
+            raise TimeoutError(f"no {kind}")
+
+        # uploaded and started before the plant runs: the autopilot flies it from its first
+        # sample with a position (on a sensing scenario, the first with a good estimate), as
+        # ``square`` starts it in process
+        corners = _corners(leg)
+        items = [(0.0, 0.0), *corners]
+        conn.mav.mission_count_send(1, 1, len(items), mav.MAV_MISSION_TYPE_MISSION)
+        for _ in items:
+            req = wait("MISSION_REQUEST_INT")
+            x, y = items[req.seq]
+            conn.mav.mission_item_int_send(1, 1, req.seq, mav.MAV_FRAME_LOCAL_NED, mav.MAV_CMD_NAV_WAYPOINT, 0, 1,
+                                           0, 0, 0, 0, int(round(x * 1e4)), int(round(y * 1e4)), 0.0,
+                                           mav.MAV_MISSION_TYPE_MISSION)
+        assert wait("MISSION_ACK").type == mav.MAV_MISSION_ACCEPTED
+        conn.mav.command_long_send(1, 1, mav.MAV_CMD_MISSION_START, 0, 1, 0, 0, 0, 0, 0, 0)
+        assert wait("COMMAND_ACK", lambda m: m.command == mav.MAV_CMD_MISSION_START).result == mav.MAV_RESULT_ACCEPTED
+        plant = _start("plant_sim.process", [*common, "--port", str(plant_port), "--autopilot-port", str(ap_port),
+                                             "--out", str(work / "plant")], root)
+        wait("MISSION_ITEM_REACHED", lambda m: m.seq == len(corners))
+    finally:
+        for p in (plant, ap):
+            if p is not None and p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+        for p in (plant, ap):
+            if p is not None:
+                p.wait(60)
+        conn.close()
+    fig, _ = square_figures(load_records(work / "plant" / "plant.npz"), load_records(work / "ap" / "autopilot.npz"),
+                            corners)
+    return {"heading_deg": heading_deg, "clock": clock, "variant": variant, **fig}
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
