@@ -10,7 +10,7 @@ import pytest
 
 from autopilot.guidance import Target
 from autopilot.vehicle import GUIDED, HOLD, LOITER
-from bridge.missions import Rig, guided, loiter, square
+from bridge.missions import Rig, guided, loiter, square, square_across
 from bridge.scenario import load
 
 
@@ -22,9 +22,9 @@ def paper():
 def test_a_square_mission_from_a_boat_facing_away_passes_every_corner_in_time(paper):
     fig, track, legs = square(paper, 135)
     assert fig["complete"] and fig["corners_within_radius"]
-    assert fig["time_over_path_time"] <= 1.5  # measured 1.33 (docs/ground-station.md)
-    assert fig["max_cross_track_m"] <= 0.4  # measured 0.27 after the first leg is captured
-    assert fig["modes"]["AUTO mission"]["samples"] > 0 and fig["modes"]["HOLD"]["samples"] > 0
+    assert fig["time_over_legs_time"] <= 1.3  # measured 1.21 (docs/ground-station.md)
+    assert fig["max_cross_track_m"] <= 0.3  # measured 0.20 after the first leg is captured
+    assert fig["modes"]["AUTO mission"]["samples"] == len(track)
     assert math.dist(track[-1], legs[-1]) < 0.5
 
 
@@ -93,3 +93,13 @@ def test_loiter_keeps_the_boat_within_loit_radius(paper):
     rig.vehicle.set_mode(LOITER)
     assert math.dist(rig.vehicle.loiter_point, rig.position) == pytest.approx(0.5 * rig.vehicle.settings.loit_radius,
                                                                               abs=0.01)
+
+
+def test_a_square_across_processes_in_lockstep_is_the_one_in_process_bit_for_bit(paper, tmp_path):
+    """msv-autopilot and msv-plant on their UDP link, the mission uploaded and started by a
+    pymavlink ground station before the plant runs: the same figures, to the last bit."""
+    inside, _, _ = square(paper, 90)
+    across = square_across("paper", 90, "lockstep", tmp_path)
+    for key in ("complete", "mission_time_s", "rms_cross_track_m", "max_cross_track_m", "capture_time_s",
+                "corner_closest_m", "path_length_m"):
+        assert across[key] == inside[key], key

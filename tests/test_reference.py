@@ -189,7 +189,8 @@ def test_the_target_only_goes_forward_and_waits_for_a_boat_that_stands_still(way
     entry *= min(speed, math.sqrt(BRAKE_M_S2 * path.length))  # a path long enough to brake on
     target = Target(path, 0.0, entry)
     dt, s_prev, sd_prev = 0.1, 0.0, target.sd
-    bound = max(math.dist(boat, (0.0, 0.0)), path.leash) + max(speed, entry) ** 2 / (2 * BRAKE_M_S2) + speed * dt
+    # from where it starts (U/K_S along the path when entered at rest): at most its leash or that far
+    bound = max(math.dist(boat, target(0.0)[:2]), path.leash) + max(speed, entry) ** 2 / (2 * BRAKE_M_S2) + speed * dt
     for k in range(1, 3000):
         target.update(k * dt, boat)
         assert target.s >= s_prev and target.sd >= 0.0
