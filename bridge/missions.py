@@ -91,7 +91,7 @@ class Rig:
             0, 1, 1, mavlink.MAV_FRAME_LOCAL_NED, 0b110111111000, x, y, 0, 0, 0, 0, 0, 0, 0, 0, 0))
 
     def result(self) -> RunResult:
-        return RunResult(self.scenario, "paper", "inprocess", "lockstep", self.plant.states.arrays(),
+        return RunResult(self.scenario, self.node.variant, "inprocess", "lockstep", self.plant.states.arrays(),
                          self.plant.setpoints.arrays(), self.node.log.arrays())
 
     def modes(self) -> dict:
@@ -176,10 +176,11 @@ def square(scenario: Scenario, heading_deg: float, leg: float = SQUARE_LEG_M,
     return fig, track, ((0.0, 0.0), *corners)
 
 
-def guided(scenario: Scenario, rate_hz: float | None, goal=(3.0, 2.0), t_max: float = 120.0) -> dict:
+def guided(scenario: Scenario, rate_hz: float | None, goal=(3.0, 2.0), t_max: float = 120.0,
+           variant: str = "paper") -> dict:
     """GUIDED from rest to ``goal``: the target sent once (``rate_hz`` None) or streamed at
     ``rate_hz``; the time until the boat is within REACHED_M of it."""
-    rig = Rig(scenario, 0.0, mode=GUIDED)
+    rig = Rig(scenario, 0.0, variant, mode=GUIDED)
     rig.ready()
     t0 = rig.t
     rig.position_target(*goal)
@@ -199,10 +200,10 @@ def guided(scenario: Scenario, rate_hz: float | None, goal=(3.0, 2.0), t_max: fl
             "modes": rig.modes()}
 
 
-def hold_at_speed(scenario: Scenario, speed: float = 0.3, hold_s: float = 60.0) -> dict:
+def hold_at_speed(scenario: Scenario, speed: float = 0.3, hold_s: float = 60.0, variant: str = "paper") -> dict:
     """Along a long straight mission at ``speed``, HOLD after 40 s: how far the boat runs on,
     how far past the hold point it goes, and how close it stays once the target has stopped."""
-    rig = Rig(scenario, 0.0)
+    rig = Rig(scenario, 0.0, variant)
     rig.ready()
     v = rig.vehicle
     v.set_mission([(1, (50.0, 0.0))], speed=speed)
@@ -228,9 +229,9 @@ def hold_at_speed(scenario: Scenario, speed: float = 0.3, hold_s: float = 60.0) 
                 np.square(held)))), "max_from_hold_point_stopped_m": float(max(held)), "modes": rig.modes()}
 
 
-def loiter(scenario: Scenario, duration: float = 120.0) -> tuple[dict, np.ndarray]:
+def loiter(scenario: Scenario, duration: float = 120.0, variant: str = "paper") -> tuple[dict, np.ndarray]:
     """LOITER entered at rest: the share of time within LOIT_RADIUS of the loiter point."""
-    rig = Rig(scenario, 0.0)
+    rig = Rig(scenario, 0.0, variant)
     rig.ready()
     v = rig.vehicle
     v.set_mode(LOITER)
@@ -354,40 +355,70 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=Path("out/missions"))
     ap.add_argument("--scenarios", nargs="+", default=["paper", "cs2-hil"])
+    ap.add_argument("--controller", default="paper", help="the variant flown (default: paper, on every scenario)")
+    ap.add_argument("--across", choices=("realtime", "lockstep"),
+                    help="instead: fly the 8 squares as msv-autopilot + msv-plant processes on this clock, from a "
+                         "pymavlink ground station, and write DIR/across-CLOCK[-CONTROLLER].json")
     args = ap.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
+    if args.across:
+        return _across(args)
     report: dict = {}
     tracks: dict = {}
     for name in args.scenarios:
         sc = load(name)
         runs = []
         for h in HEADINGS_DEG:
-            fig, track, legs = square(sc, h)
+            fig, track, legs = square(sc, h, variant=args.controller)
             runs.append(fig)
             tracks[(name, h)] = (track, legs)
             print(name, h, {k: fig[k] for k in ("rms_cross_track_m", "max_cross_track_m", "time_over_legs_time",
                                                 "corners_within_radius")}, flush=True)
-        once = guided(sc, None)
-        streams = [guided(sc, hz) for hz in STREAM_HZ]
-        hold = hold_at_speed(sc)
-        loit, _ = loiter(sc)
-        summary = {"worst_rms_cross_track_m": max(r["rms_cross_track_m"] for r in runs),
-                   "worst_max_cross_track_m": max(r["max_cross_track_m"] for r in runs),
-                   "worst_time_over_legs_time": max(r["time_over_legs_time"] for r in runs),
-                   "worst_time_over_path_time": max(r["time_over_path_time"] for r in runs),
-                   "worst_corner_m": max(max(r["corner_closest_m"]) for r in runs),
-                   "streamed_over_once_time": [s["time_s"] / once["time_s"] if s["reached"] and once["reached"]
-                                               else None for s in streams]}
+        c = args.controller
+        once = guided(sc, None, variant=c)
+        streams = [guided(sc, hz, variant=c) for hz in STREAM_HZ]
+        hold = hold_at_speed(sc, variant=c)
+        loit, _ = loiter(sc, variant=c)
+        summary = {**_summary(runs), "streamed_over_once_time": [
+            s["time_s"] / once["time_s"] if s["reached"] and once["reached"] else None for s in streams]}
         report[name] = {"summary": summary, "square": runs, "guided_once": once, "guided_streamed": streams,
                         "hold": hold, "loiter": loit}
         print(name, summary, "hold", {k: v for k, v in hold.items() if k != "modes"},
               "loiter", {k: v for k, v in loit.items() if k != "modes"}, flush=True)
-    (args.out / "metrics.json").write_text(json.dumps(report, indent=1) + "\n")
-    _figure(tracks, args.out / "missions.png")
+    tail = "" if args.controller == "paper" else f"-{args.controller}"
+    (args.out / f"metrics{tail}.json").write_text(json.dumps({"controller": args.controller, **report}, indent=1)
+                                                 + "\n")
+    _figure(tracks, args.out / f"missions{tail}.png", args.controller)
     return 0
 
 
-def _figure(tracks: dict, path: Path) -> None:
+def _summary(runs: list[dict]) -> dict:
+    return {"worst_rms_cross_track_m": max(r["rms_cross_track_m"] for r in runs),
+            "worst_max_cross_track_m": max(r["max_cross_track_m"] for r in runs),
+            "worst_time_over_legs_time": max(r["time_over_legs_time"] for r in runs),
+            "worst_time_over_path_time": max(r["time_over_path_time"] for r in runs),
+            "worst_corner_m": max(max(r["corner_closest_m"]) for r in runs),
+            "all_complete": all(r["complete"] for r in runs)}
+
+
+def _across(args) -> int:
+    import tempfile
+    report = {}
+    for name in args.scenarios:
+        runs = []
+        for h in HEADINGS_DEG:
+            with tempfile.TemporaryDirectory() as work:
+                runs.append(square_across(name, h, args.across, Path(work), args.controller))
+            print(name, h, {k: runs[-1][k] for k in ("rms_cross_track_m", "max_cross_track_m", "time_over_legs_time",
+                                                    "corners_within_radius")}, flush=True)
+        report[name] = {"summary": _summary(runs), "square": runs}
+        print(name, report[name]["summary"], flush=True)
+    tail = "" if args.controller == "paper" else f"-{args.controller}"
+    (args.out / f"across-{args.across}{tail}.json").write_text(json.dumps(report, indent=1) + "\n")
+    return 0
+
+
+def _figure(tracks: dict, path: Path, controller: str = "paper") -> None:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -400,7 +431,7 @@ def _figure(tracks: dict, path: Path) -> None:
             ax.plot(track[:, 1], track[:, 0], lw=0.8, label=f"start {h} deg")
         lx, ly = zip(*legs)
         ax.plot(ly, lx, "k--", lw=1.2, label="legs")
-        ax.set_title(f"{name}: square of {SQUARE_LEG_M:g} m legs, 8 start headings")
+        ax.set_title(f"{name} ({controller}): square of {SQUARE_LEG_M:g} m legs, 8 start headings")
         ax.set_xlabel("East (m)")
         ax.set_ylabel("North (m)")
         ax.set_aspect("equal")
