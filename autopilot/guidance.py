@@ -48,8 +48,9 @@ waits there and moves off as the boat does. The law then sees a position error a
 path from the first sample, |alpha| = c U / K_S (about 0.1 m/s), and its heading command
 atan2(alpha) - atan2(v, u*) is defined by the path, not by the sway the waves give a boat
 at rest (with the target at the boat, |alpha| is as small as v and psi* swings with it).
-Measured on 3 m squares from 8 headings (paper): mission time at worst 1.33 -> 1.27 x legs/speed,
-cross-track RMS at worst 0.21 -> 0.15 m.
+Measured on 3 m squares from 8 headings (paper, with the preview): mission time at worst 1.33 ->
+1.27 x legs/speed, cross-track RMS at worst 0.21 -> 0.14 m. On cs2-hil it helps little: its
+first estimates of velocity are off by up to 0.1 m/s, as much as |alpha|.
 
 **Course preview** (``Target(..., preview=tau)``, the vehicle's WP_PREVIEW): the velocity fed
 forward, (xd, yd), is the target's speed s' along the path's tangent ``tau`` seconds of travel
@@ -58,9 +59,11 @@ target's own. The trajectory-tracking law takes its heading command from that ve
 (psi* = atan2(xd - c x_e, ...), ``autopilot.backstepping`` eq. (12)) and reaches it through two
 command filters, the boat's yaw inertia and the sideslip that builds up in a turn, so
 without a preview its heading lags the path's course in every turn and the boat swings
-wide. Measured on a 3 m square at 0.2 m/s (paper, start along the first leg): cross-track RMS
-0.068 m without, 0.052 / 0.035 / 0.020 / 0.025 m at tau = 0.2 / 0.4 / 0.6 / 0.8 s; at 1.2 s the
-boat cut the corners by more than WP_RADIUS. On straight legs it changes nothing.
+wide. Measured on 3 m squares at 0.2 m/s (paper, ``python -m bridge.missions``): cross-track
+RMS starting along the first leg 0.080 m without, 0.050 / 0.022 / 0.024 m at tau = 0.3 / 0.6 /
+0.9 s (worst of 8 start headings 0.17 / 0.12 / 0.14 / 0.16 m, set by the start); the boat
+passes the corners closer, 0.37 / 0.41 / 0.45 / 0.49 m at worst (WP_RADIUS 0.5), and at 1.2 s
+it cut them by more than WP_RADIUS. On straight legs it changes nothing.
 """
 from __future__ import annotations
 
