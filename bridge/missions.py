@@ -1,12 +1,20 @@
-"""The operator's modes measured in process (lockstep): square missions from eight start
-headings, guided targets streamed at 2, 20 and 50 Hz against one sent once, HOLD entered at
-speed and LOITER, on a scenario's plant (``paper``, ``cs2-hil``).
+"""The operator's modes measured: square missions from eight start headings, guided targets
+streamed at 2, 20 and 50 Hz against one sent once, HOLD entered at speed and LOITER, on a
+scenario's plant (``paper``, ``cs2-hil``).
 
 A ``Rig`` is the plant and autopilot nodes joined by a MemoryLink (the frames UDP would
 carry; the autopilot sees the boat only through them, estimated on cs2-hil) plus the
-autopilot's ground station, fed real MAVLink frames. ``python -m bridge.missions [--out
-DIR]`` runs every case and writes ``metrics.json`` (per run: the mode's figures and the
-per-mode metrics of ``bridge.results``) and ``missions.png`` (path flown against the legs);
+autopilot's ground station, fed real MAVLink frames: lockstep, in process.
+``square_across`` flies the same square as msv-autopilot and msv-plant processes on their
+UDP link (as ``msv-hil run`` starts them), on the wall clock or in lockstep, from a
+pymavlink ground station; in lockstep its figures equal ``square``'s bit for bit (both come
+from the run's records through ``square_figures``).
+
+``python -m bridge.missions [--out DIR] [--scenarios ...] [--controller NAME]`` runs every
+case in process and writes ``metrics.json`` (``metrics-NAME.json`` for another controller
+than ``paper``; per run: the mode's figures and the per-mode metrics of ``bridge.results``)
+and ``missions.png`` (path flown against the legs); ``--across realtime|lockstep`` flies
+the eight squares across processes instead and writes ``across-CLOCK[-NAME].json``.
 docs/ground-station.md has the numbers (``docs/figures/missions/``).
 """
 from __future__ import annotations
