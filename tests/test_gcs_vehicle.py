@@ -170,7 +170,8 @@ def test_converged_only_after_staying_close_to_the_scenario_reference():
     assert MANUAL not in (v.mode, hold.mode)
 
 
-@given(turn=st.floats(-2.8, 2.8).filter(lambda a: abs(a) > 0.1), inside=st.floats(0.0, 2.0), before=st.floats(0.05, 2.0))
+@given(turn=st.floats(-2.8, 2.8).filter(lambda a: abs(a) > 0.1), inside=st.floats(0.0, 2.0),
+       before=st.floats(0.05, 2.0))
 def test_a_corner_is_reached_where_the_boat_crosses_its_bisector_however_far_inside(turn, inside, before):
     """A boat that cuts a corner (the path's turn does) reaches the waypoint on the corner's
     bisector, even farther than WP_RADIUS inside it; not before it."""

@@ -239,7 +239,8 @@ def test_after_a_gap_in_the_samples_the_target_moves_on_by_at_most_one_short_ste
 
 
 @settings(max_examples=100, deadline=None)
-@given(waypoints=points, heading=headings, s=st.floats(0.0, 1.0), speed=st.floats(0.0, 0.5), preview=st.floats(0.0, 1.0))
+@given(waypoints=points, heading=headings, s=st.floats(0.0, 1.0), speed=st.floats(0.0, 0.5),
+       preview=st.floats(0.0, 1.0))
 def test_the_course_preview_keeps_the_targets_place_and_speed_and_looks_ahead_along_the_path(
         waypoints, heading, s, speed, preview):
     """With WP_PREVIEW the reference's velocity is the target's speed along the tangent a
