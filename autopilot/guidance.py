@@ -41,6 +41,29 @@ the target brakes whatever e_along says. ``Target.update(t, boat)`` advances s o
 control sample (explicit Euler, steps of at most DT_MAX_S), with the boat's (estimated) position;
 ``Target(t)`` is the reference ``(x_r, y_r, xd, yd, xdd, ydd)`` of ``autopilot.reference``:
 p_d(s), p_d' s', p_d' s'' + p_d'' s'^2 at that sample (extrapolated at s' for later t).
+
+**From rest** (``speed`` below REST_M_S) the target starts U_top / K_S along the path (0.4 m at 0.2 m/s):
+where the update law, s' = U - K_S e_along = 0, holds it for a boat that stands still, so it
+waits there and moves off as the boat does. The law then sees a position error along the
+path from the first sample, |alpha| = c U / K_S (about 0.1 m/s), and its heading command
+atan2(alpha) - atan2(v, u*) is defined by the path, not by the sway the waves give a boat
+at rest (with the target at the boat, |alpha| is as small as v and psi* swings with it).
+Measured on 3 m squares from 8 headings (paper, with the preview): mission time at worst 1.33 ->
+1.27 x legs/speed, cross-track RMS at worst 0.21 -> 0.14 m. On cs2-hil it helps little: its
+first estimates of velocity are off by up to 0.1 m/s, as much as |alpha|.
+
+**Course preview** (``Target(..., preview=tau)``, the vehicle's WP_PREVIEW): the velocity fed
+forward, (xd, yd), is the target's speed s' along the path's tangent ``tau`` seconds of travel
+ahead of it, T(s + s' tau) s' (the acceleration likewise, at that point); the position is the
+target's own. The trajectory-tracking law takes its heading command from that velocity
+(psi* = atan2(xd - c x_e, ...), ``autopilot.backstepping`` eq. (12)) and reaches it through two
+command filters, the boat's yaw inertia and the sideslip that builds up in a turn, so
+without a preview its heading lags the path's course in every turn and the boat swings
+wide. Measured on 3 m squares at 0.2 m/s (paper, ``python -m bridge.missions``): cross-track
+RMS starting along the first leg 0.080 m without, 0.050 / 0.022 / 0.024 m at tau = 0.3 / 0.6 /
+0.9 s (worst of 8 start headings 0.17 / 0.12 / 0.14 / 0.16 m, set by the start); the boat
+passes the corners closer, 0.37 / 0.41 / 0.45 / 0.49 m at worst (WP_RADIUS 0.5), and at 1.2 s
+it cut them by more than WP_RADIUS. On straight legs it changes nothing.
 """
 from __future__ import annotations
 
@@ -58,6 +81,8 @@ ACCEL_M_S2 = 0.04  # the target's speed changes at most this fast: cs2-hil's rev
 BRAKE_M_S2 = 2.0 * ACCEL_M_S2  # ... and slows at most this fast, when it waits for the boat
 CORNER_SHARE = 0.9  # a turn passes within this share of WP_RADIUS of its corner
 K_S = 0.5  # 1/s: along-path gain of the update law; a still boat holds the target U_d/K_S ahead
+REST_M_S = 0.05  # entered slower than this, a target starts from rest: a boat at rest that the waves move, or
+# whose first estimates of velocity are off (cs2-hil: 0.03 m/s surge in the first 0.1 s)
 DT_MAX_S = 0.1  # s: the longest step s is advanced over
 MIN_LEG_M = 1e-6  # shorter legs (repeated waypoints) are merged
 _STRAIGHT = 1e-6  # rad: turns smaller than this are none
@@ -346,15 +371,19 @@ def loiter(start: tuple[float, float], heading: float, radius: float, speed: flo
 class Target:
     """The virtual target on ``path``: s from 0 at time ``t0``, entering at speed ``speed``."""
 
-    __slots__ = ("path", "t", "s", "sd", "sdd", "lead")
+    __slots__ = ("path", "t", "s", "sd", "sdd", "lead", "preview")
 
-    def __init__(self, path: Path, t0: float, speed: float = 0.0):
+    def __init__(self, path: Path, t0: float, speed: float = 0.0, preview: float = 0.0):
         self.path = path
         self.t = float(t0)
         self.s = 0.0
         self.sd = max(0.0, float(speed))  # s', m/s (arc length: |p_d'| = 1)
         self.sdd = 0.0
         self.lead = 0.0  # e_along at the last update
+        self.preview = max(0.0, float(preview))  # s: the velocity points along the tangent this far ahead
+        if self.sd < REST_M_S and path.segments:  # from rest: where the update law holds a target for a still boat
+            self.sd = 0.0
+            self.s = min(path.top_speed / K_S, path.length)
 
     @property
     def done(self) -> bool:
@@ -395,6 +424,8 @@ class Target:
         sd, sdd = self.sd, self.sdd
         if not self.path.periodic and s >= self.path.length:  # at the end, at rest
             sd = sdd = 0.0
+        if self.preview > 0.0 and sd > 0.0:  # the course preview: tangent and curvature further on
+            tx, ty, k = self.path.at(s + sd * self.preview)[2:]
         k2 = k * sd * sd  # p_d'' s'^2: curvature times the normal (-T_y, T_x)
         return x, y, tx * sd, ty * sd, tx * sdd - ty * k2, ty * sdd + tx * k2
 

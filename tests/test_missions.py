@@ -10,7 +10,7 @@ import pytest
 
 from autopilot.guidance import Target
 from autopilot.vehicle import GUIDED, HOLD, LOITER
-from bridge.missions import Rig, guided, loiter, square
+from bridge.missions import Rig, guided, loiter, square, square_across
 from bridge.scenario import load
 
 
@@ -22,9 +22,9 @@ def paper():
 def test_a_square_mission_from_a_boat_facing_away_passes_every_corner_in_time(paper):
     fig, track, legs = square(paper, 135)
     assert fig["complete"] and fig["corners_within_radius"]
-    assert fig["time_over_path_time"] <= 1.5  # measured 1.33 (docs/ground-station.md)
-    assert fig["max_cross_track_m"] <= 0.4  # measured 0.27 after the first leg is captured
-    assert fig["modes"]["AUTO mission"]["samples"] > 0 and fig["modes"]["HOLD"]["samples"] > 0
+    assert fig["time_over_legs_time"] <= 1.3  # measured 1.21 (docs/ground-station.md)
+    assert fig["max_cross_track_m"] <= 0.3  # measured 0.20 after the first leg is captured
+    assert fig["modes"]["AUTO mission"]["samples"] == len(track)
     assert math.dist(track[-1], legs[-1]) < 0.5
 
 
@@ -43,6 +43,13 @@ def _guided_for_15_s(scenario, target):
     return rig, rig.vehicle
 
 
+def _bare(target: Target) -> Target:
+    """The same virtual target without the course preview."""
+    bare = Target(target.path, target.t, target.sd)
+    bare.s, bare.sdd = target.s, target.sdd
+    return bare
+
+
 def test_a_new_target_continues_from_the_virtual_target_and_a_repeated_one_changes_nothing(paper):
     rig, v = _guided_for_15_s(paper, (4.0, 0.0))
     first = v.reference
@@ -54,7 +61,13 @@ def test_a_new_target_continues_from_the_virtual_target_and_a_repeated_one_chang
     rig.position_target(4.0, 3.0)  # a new one, between two samples
     after = v.reference
     assert after is not first and after.path.end == pytest.approx((4.0, 3.0))
-    assert after(v.t)[:4] == pytest.approx(before[:4], abs=1e-9)  # same place and velocity: no restart
+    now = after(v.t)
+    assert now[:2] == pytest.approx(before[:2], abs=1e-9)  # same place and speed: no restart
+    assert math.hypot(*now[2:4]) == pytest.approx(math.hypot(*before[2:4]), abs=1e-9)
+    # the same course too, but for the course preview (WP_PREVIEW) that already looks into the new turn
+    turn = math.atan2(before[2] * now[3] - before[3] * now[2], before[2] * now[2] + before[3] * now[3])
+    assert 0.0 < turn < 0.2
+    assert _bare(after)(v.t)[:4] == pytest.approx(_bare(first)(v.t)[:4], abs=1e-9)  # without it: the same velocity
     rig.run(lambda: after.done, 60.0)
     assert after.done and math.dist(rig.position, (4.0, 3.0)) < 0.3
 
@@ -80,3 +93,13 @@ def test_loiter_keeps_the_boat_within_loit_radius(paper):
     rig.vehicle.set_mode(LOITER)
     assert math.dist(rig.vehicle.loiter_point, rig.position) == pytest.approx(0.5 * rig.vehicle.settings.loit_radius,
                                                                               abs=0.01)
+
+
+def test_a_square_across_processes_in_lockstep_is_the_one_in_process_bit_for_bit(paper, tmp_path):
+    """msv-autopilot and msv-plant on their UDP link, the mission uploaded and started by a
+    pymavlink ground station before the plant runs: the same figures, to the last bit."""
+    inside, _, _ = square(paper, 90)
+    across = square_across("paper", 90, "lockstep", tmp_path)
+    for key in ("complete", "mission_time_s", "rms_cross_track_m", "max_cross_track_m", "capture_time_s",
+                "corner_closest_m", "path_length_m"):
+        assert across[key] == inside[key], key

@@ -125,7 +125,7 @@ def test_returns_plain_floats():
 
 
 # ----------------------------------------------------------------------------- paths and the virtual target
-from autopilot.guidance import ACCEL_M_S2, BRAKE_M_S2, CORNER_SHARE, Target, legs, loiter, stop  # noqa: E402
+from autopilot.guidance import ACCEL_M_S2, BRAKE_M_S2, CORNER_SHARE, K_S, Target, legs, loiter, stop  # noqa: E402
 
 points = st.lists(st.tuples(st.floats(-20.0, 20.0, **finite), st.floats(-20.0, 20.0, **finite)), min_size=1, max_size=6)
 headings = st.one_of(st.none(), st.floats(-math.pi, math.pi, **finite))
@@ -189,7 +189,8 @@ def test_the_target_only_goes_forward_and_waits_for_a_boat_that_stands_still(way
     entry *= min(speed, math.sqrt(BRAKE_M_S2 * path.length))  # a path long enough to brake on
     target = Target(path, 0.0, entry)
     dt, s_prev, sd_prev = 0.1, 0.0, target.sd
-    bound = max(math.dist(boat, (0.0, 0.0)), path.leash) + max(speed, entry) ** 2 / (2 * BRAKE_M_S2) + speed * dt
+    # from where it starts (U/K_S along the path when entered at rest): at most its leash or that far
+    bound = max(math.dist(boat, target(0.0)[:2]), path.leash) + max(speed, entry) ** 2 / (2 * BRAKE_M_S2) + speed * dt
     for k in range(1, 3000):
         target.update(k * dt, boat)
         assert target.s >= s_prev and target.sd >= 0.0
@@ -235,3 +236,47 @@ def test_after_a_gap_in_the_samples_the_target_moves_on_by_at_most_one_short_ste
     s = target.s
     target.update(600.0, (0.0, 0.0))  # ten minutes disarmed
     assert 0.0 < target.s - s <= 0.2 * 0.1 + 1e-12
+
+
+@settings(max_examples=100, deadline=None)
+@given(waypoints=points, heading=headings, s=st.floats(0.0, 1.0), speed=st.floats(0.0, 0.5),
+       preview=st.floats(0.0, 1.0))
+def test_the_course_preview_keeps_the_targets_place_and_speed_and_looks_ahead_along_the_path(
+        waypoints, heading, s, speed, preview):
+    """With WP_PREVIEW the reference's velocity is the target's speed along the tangent a
+    preview ahead; its position is the target's, its speed unchanged; on a straight leg, and
+    with no preview, it is the plain derivative of the target's motion."""
+    path = legs((0.0, 0.0), waypoints, 0.5, 0.5, heading)
+    bare, ahead = Target(path, 0.0, speed), Target(path, 0.0, speed, preview)
+    bare.s = ahead.s = s * path.length
+    r0, r1 = bare(0.0), ahead(0.0)
+    assert r1[:2] == r0[:2]
+    assert math.hypot(*r1[2:4]) == pytest.approx(math.hypot(*r0[2:4]), abs=1e-12)
+    tx, ty = path.at(ahead.s + ahead.sd * preview)[2:4]
+    sd = 0.0 if ahead.s >= path.length and not path.periodic else ahead.sd
+    assert r1[2:4] == pytest.approx((tx * sd, ty * sd), abs=1e-12)
+    if preview == 0.0:
+        assert r1 == r0
+
+
+def test_the_course_preview_changes_nothing_on_a_straight_leg():
+    path = legs((0.0, 0.0), [(10.0, 0.0)], 0.2, 0.5)
+    bare, ahead = Target(path, 0.0, 0.2), Target(path, 0.0, 0.2, 0.6)
+    for k in range(1, 200):
+        bare.update(0.1 * k, (0.02 * k, 0.0))
+        ahead.update(0.1 * k, (0.02 * k, 0.0))
+        assert ahead(0.1 * k) == bare(0.1 * k)
+
+
+@settings(max_examples=50, deadline=None)
+@given(length=st.floats(0.01, 20.0), course=st.floats(-math.pi, math.pi), speed=st.floats(0.05, 1.0))
+def test_from_rest_the_target_starts_where_the_update_law_holds_it_for_a_still_boat(length, course, speed):
+    """U/K_S along the path (or its end), and there it stays while the boat does not move."""
+    goal = (length * math.cos(course), length * math.sin(course))
+    path = legs((0.0, 0.0), [goal], speed, 0.5)
+    target = Target(path, 0.0)
+    start = min(speed / K_S, path.length)
+    assert target.s == pytest.approx(start) and target.sd == 0.0
+    for k in range(1, 200):
+        target.update(0.05 * k, (0.0, 0.0))
+        assert target.s == pytest.approx(start) and target.sd < 1e-12  # (a rounding of U - K_S U / K_S)
