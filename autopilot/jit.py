@@ -37,8 +37,24 @@ class Kernel:
         return compiled(*args)
 
 
-def _compile_all() -> None:
+def _no_blas() -> None:
+    raise ImportError("the autopilot's kernels use no linear algebra")
+
+
+def _start_numba():
+    """numba, told that its kernels here need no BLAS: its start would otherwise import
+    scipy.linalg (about 0.4 s of a process's start) only to look for one."""
     import numba
+    try:
+        import numba.np.linalg
+        numba.np.linalg.ensure_blas = _no_blas
+    except (ImportError, AttributeError):  # another numba: its own check runs
+        pass
+    return numba
+
+
+def _compile_all() -> None:
+    numba = _start_numba()
 
     for k in _KERNELS:
         if k.compiled is None:
