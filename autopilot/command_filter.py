@@ -49,7 +49,7 @@ STARTED, XC, EPS, E, DT_E = 0, 1, 2, 3, 4
 FILTER_SIZE = 5
 
 
-@kernel
+@kernel(signature="float64(float64)")
 def wrap_angle(a: float) -> float:
     """Wrap an angle to (-pi, pi]."""
     if -_PI < a <= _PI:

@@ -21,8 +21,9 @@ _KERNELS: list["Kernel"] = []
 class Kernel:
     """A function compiled on first use; calling it calls the compiled form."""
 
-    def __init__(self, fn):
+    def __init__(self, fn, signature: str | None = None):
         self.fn = fn
+        self.signature = signature
         self.compiled = None
         self.__name__ = fn.__name__
         self.__doc__ = fn.__doc__
@@ -58,7 +59,8 @@ def _compile_all() -> None:
 
     for k in _KERNELS:
         if k.compiled is None:
-            k.compiled = numba.njit(cache=True, nogil=True)(k.fn)
+            options = dict(cache=True, nogil=True)
+            k.compiled = (numba.njit(k.signature, **options) if k.signature else numba.njit(**options))(k.fn)
     for k in _KERNELS:
         names = k.fn.__globals__
         for name, value in list(names.items()):
@@ -66,7 +68,12 @@ def _compile_all() -> None:
                 names[name] = value.compiled
 
 
-def kernel(fn) -> Kernel:
+def kernel(fn=None, *, signature: str | None = None):
+    """``@kernel``, or ``@kernel(signature="float64(float64)")`` for a kernel that Python code
+    calls with numbers of any type: its one signature is loaded with the others, and an int
+    is converted to it rather than compiled for (a compile in the middle of a run)."""
+    if fn is None:
+        return lambda f: Kernel(f, signature)
     return Kernel(fn)
 
 
