@@ -106,9 +106,11 @@ def test_cs2_hil_lockstep_equals_inprocess(tmp_path):
 def test_telemetry_has_the_truth_the_sensors_and_the_estimate(tmp_path):
     """docs/telemetry.md: with sensors, msv/1/state is the truth (the plant's tap), the
     sensors come as hil_gps and hil_sensor, and the estimate as local_position_ned; the
-    estimate is within a few centimetres of the truth at the same simulated time."""
+    estimate is within a few centimetres of the truth at the same simulated time. In real time:
+    the ground-station streams are wall-clock rates (LOCAL_POSITION_NED 5 Hz), so a lockstep run
+    faster than real time leaves it a sample or two, by luck past the first second."""
     import json
-    r = launch.run(SCENARIO.with_duration(6.0), "paper", "lockstep", tmp_path, telemetry=True, gcs=())
+    r = launch.run(SCENARIO.with_duration(4.0), "paper", "realtime", tmp_path, telemetry=True, gcs=())
     keys = r.counts["telemetry"]["keys"]
     for key in ("msv/1/state", "msv/1/hil_gps", "msv/1/hil_sensor", "msv/1/local_position_ned"):
         assert keys[key]["samples"] > 0, key
