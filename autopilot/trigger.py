@@ -64,6 +64,8 @@ H1, H2, H3, H4, ABS, DWELL, BASE_ABS = range(7)
 STARTED, ETA, G, FORCED, T_LAST, CLAMPS, DT_EF, E, F, NOISE_VAR, PREV, HAS_PREV = range(12)
 # the static trigger's constants (its state: STARTED, T_LAST as above)
 RELATIVE = 0
+# each trigger class's code (``code``), by which a campaign's batch loop picks its kernel
+DYNAMIC, NOISE_AWARE, STATIC, PERIODIC = range(4)
 
 
 @kernel
@@ -177,6 +179,7 @@ class DynamicTrigger(_Base):
     """Girard-type dynamic trigger, eq. (21)-(22) corrected; see the module docstring."""
 
     __slots__ = ("eta0",)
+    code = DYNAMIC
 
     def __init__(self, h1: float, h2: float, h3: float, h4: float, eta0: float = 0.0,
                  abs_threshold: float = 0.0, dwell: float = 0.0):
@@ -224,6 +227,7 @@ class StaticTrigger(_Base):
 
     __slots__ = ()
     eta = 0.0
+    code = STATIC
 
     def __init__(self, relative: float, abs_threshold: float = 0.0, dwell: float = 0.0):
         self.constants = np.zeros(6)
@@ -251,6 +255,7 @@ class PeriodicTrigger(_Base):
 
     __slots__ = ()
     eta = 0.0
+    code = PERIODIC
 
     def __init__(self):
         self.constants = np.zeros(6)
@@ -277,6 +282,7 @@ class NoiseAwareTrigger(DynamicTrigger):
     """DynamicTrigger whose absolute term grows with omega's measured noise; see the module docstring."""
 
     __slots__ = ()
+    code = NOISE_AWARE
 
     base_abs = property(lambda self: float(self.constants[BASE_ABS]))
     noise_var = property(lambda self: float(self.state[NOISE_VAR]))

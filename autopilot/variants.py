@@ -62,6 +62,15 @@ TRIGGER_KIND = {"periodic": "periodic", "static-trigger": "static", "noise-aware
                 "noise-aware-aw": "noise-aware"}
 
 
+def sample_interval(t_prev: float | None, t: float) -> float:
+    """Time since the previous sample: 0 at the first, and for a repeated or backwards time
+    stamp or NaN (the integrators do not move)."""
+    if t_prev is None:
+        return 0.0
+    dt = t - t_prev
+    return dt if dt > 0.0 else 0.0
+
+
 class Autopilot:
     """Controller + per-channel triggers. See the module docstring."""
 
@@ -84,13 +93,7 @@ class Autopilot:
         self._t_prev: float | None = None
 
     def step(self, t: float, state: Sequence[float]) -> tuple[float, float] | None:
-        tp = self._t_prev
-        if tp is None:
-            dt = 0.0
-        else:
-            dt = t - tp
-            if not dt > 0.0:   # repeated or backwards time stamp, or NaN
-                dt = 0.0
+        dt = sample_interval(self._t_prev, t)
         self._t_prev = t
         self.steps += 1
         held = self.held

@@ -21,12 +21,11 @@ from autopilot.actuator_model import actuators_applied
 from autopilot.backstepping import PSI_E, law
 from autopilot.jit import kernel
 from autopilot.los_pid import PSI_E as LOS_PSI_E, LosPid, los_pid_law
-from autopilot.trigger import (DynamicTrigger, NoiseAwareTrigger, StaticTrigger, dynamic_decide, noise_aware_decide,
-                               static_decide)
+from autopilot.trigger import DYNAMIC, NOISE_AWARE, STATIC, dynamic_decide, noise_aware_decide, static_decide
 from autopilot.node import build_autopilot
+from autopilot.variants import sample_interval
 from bridge.scenario import Scenario
 
-DYNAMIC, NOISE_AWARE, STATIC, PERIODIC = 0, 1, 2, 3
 
 
 @kernel
@@ -88,9 +87,7 @@ class BatchAutopilot:
 
     def __init__(self, scenarios: Sequence[Scenario], variant: str):
         aps = [build_autopilot(s, variant) for s in scenarios]  # what a single run builds
-        first = aps[0].trigger_u
-        self.kind = NOISE_AWARE if isinstance(first, NoiseAwareTrigger) else DYNAMIC \
-            if isinstance(first, DynamicTrigger) else STATIC if isinstance(first, StaticTrigger) else PERIODIC
+        self.kind = aps[0].trigger_u.code
         self.triggers = tuple(np.stack([getattr(getattr(a, name), part) for a in aps])
                               for name in ("trigger_u", "trigger_r") for part in ("constants", "state"))
         self.los_pid = isinstance(aps[0].controller, LosPid)
@@ -117,10 +114,7 @@ class BatchAutopilot:
         return self.sig[:, LOS_PSI_E if self.los_pid else PSI_E]
 
     def step(self, t: float, state, ref) -> tuple[np.ndarray, np.ndarray]:
-        tp = self._t_prev
-        dt = 0.0 if tp is None else t - tp
-        if not dt > 0.0:
-            dt = 0.0
+        dt = sample_interval(self._t_prev, t)
         self._t_prev = t
         x, y, psi, u, v, r = (np.ascontiguousarray(a, dtype=float) for a in state)
         ref = np.ascontiguousarray(np.array(ref[:4], dtype=float))
