@@ -38,7 +38,7 @@ LO, HI, TAU_PLUS, TAU_MINUS, DEADBAND, STEP, TC, TC_REV, RATE, RATE_REV = range(
 F, DT, G_AHEAD, LIM_AHEAD, G_ASTERN, LIM_ASTERN = range(6)
 
 
-@kernel
+@kernel(inline=True)
 def channel_applied(p, st, phi, dt):
     """One channel over one interval ``dt`` with ``phi`` held: steps 1-4 of the module
     docstring; returns tau_hat."""
@@ -68,7 +68,7 @@ def channel_applied(p, st, phi, dt):
     return tau_m * math.erf(_HALF_SQRT_PI / tau_m * f)  # eq. (4), corrected
 
 
-@kernel
+@kernel(inline=True)
 def actuators_applied(P, ST, held_u, held_r, dt):
     """Both channels (rows 0 surge, 1 yaw of ``P`` and ``ST``): (tau_hat_u, tau_hat_r)."""
     return channel_applied(P[0], ST[0], held_u, dt), channel_applied(P[1], ST[1], held_r, dt)

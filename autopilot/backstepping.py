@@ -164,7 +164,7 @@ class Signals(dict):
     plus dhat_u, dhat_r, W_u_norm, W_r_norm and, for LOS-PID, along/cross-track errors)."""
 
 
-@kernel
+@kernel(inline=True)
 def normalised(held, pos, neg):
     """p = held / |tau_M(held)| (+-1 at the bounds; ``pos = 1/tau+``, ``neg = -1/tau-``),
     clamped to +-1e6; NaN -> 0."""
@@ -172,7 +172,7 @@ def normalised(held, pos, neg):
     return 0.0 if p != p else min(max(p, -1e6), 1e6)
 
 
-@kernel
+@kernel(inline=True)
 def _adapt(W, S, e, gl, lam, dt, nb, n, shift):
     """eq. (18) over dt, exact for the error ``e`` held: ``W <- W E + (1 - E) sign(e) S / lambda``
     with ``E = exp(-gamma lambda |e| dt)``; the channel's regressor is ``S[:nb]`` then
@@ -189,7 +189,7 @@ def _adapt(W, S, e, gl, lam, dt, nb, n, shift):
             W[j] = W[j] * E + k * S[j + shift]
 
 
-@kernel
+@kernel(inline=True)
 def _dot(W, S, nb, n, shift):
     """W . S for one channel's regressor (as in ``_adapt``), summed in node order."""
     acc = 0.0

@@ -49,7 +49,7 @@ STARTED, XC, EPS, E, DT_E = 0, 1, 2, 3, 4
 FILTER_SIZE = 5
 
 
-@kernel(signature="float64(float64)")
+@kernel(signature="float64(float64)", inline=True)
 def wrap_angle(a: float) -> float:
     """Wrap an angle to (-pi, pi]."""
     if -_PI < a <= _PI:
@@ -60,7 +60,7 @@ def wrap_angle(a: float) -> float:
     return a - _PI
 
 
-@kernel
+@kernel(inline=True)
 def filter_update(st, i, T, x_c, dt, angle):
     """One update of the filter whose state is ``st[i:i+FILTER_SIZE]`` with time constant ``T``:
     returns ``(x_f, x_f')``, exact for an input linear between samples."""

@@ -12,18 +12,34 @@ that never runs one (the plant, msv-bridge, msv-log, the launcher until it compu
 does not pay numba's import (a few tenths of a second). On that first call every kernel
 becomes a numba dispatcher and each module's global names of kernels are rebound to the
 dispatchers, so that kernels calling kernels compile as one program.
+
+``jitable(fn)`` lets kernels call a plain-Python function of a package that must not import
+numba (the plant core's RK4, `bridge.campaign.plant`): numba compiles it into the kernels
+that call it, and Python calls it as it is.
+
+numba's cache checks only the source file of the kernel it loads; a kernel compiled with a
+kernel or a jitable function of another file would outlive an edit of that file. So the
+cache of every kernel here is stamped with the contents of all their files together (one
+edit recompiles them all, once).
 """
 from __future__ import annotations
 
+import hashlib
+import os
+import sys
+
 _KERNELS: list["Kernel"] = []
+_JITABLE: list = []
+_started = False
 
 
 class Kernel:
     """A function compiled on first use; calling it calls the compiled form."""
 
-    def __init__(self, fn, signature: str | None = None):
+    def __init__(self, fn, signature: str | None = None, inline: bool = False):
         self.fn = fn
         self.signature = signature
+        self.inline = inline
         self.compiled = None
         self.__name__ = fn.__name__
         self.__doc__ = fn.__doc__
@@ -54,12 +70,80 @@ def _start_numba():
     return numba
 
 
+_MARKS = (b"@kernel", b"jitable(")
+
+
+def _kernel_files() -> dict[str, bytes]:
+    """Every source file of the project that defines a kernel or a jitable function, with its
+    contents: found by reading the packages, so the set does not depend on what is imported."""
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    out = {}
+    for package in ("autopilot", "plant_sim", "bridge"):
+        for folder, _, names in os.walk(os.path.join(root, package)):
+            for name in names:
+                if name.endswith(".py"):
+                    path = os.path.join(folder, name)
+                    with open(path, "rb") as f:
+                        text = f.read()
+                    if any(m in text for m in _MARKS):
+                        out[path] = text
+    return out
+
+
+def _stamp_every_kernel_file(numba) -> None:
+    """Put a cache locator first that stamps a kernel's cache with all the kernel files."""
+    from numba.core import caching
+
+    files = _kernel_files()
+    digest = hashlib.sha256()
+    for path in sorted(files):
+        digest.update(path.encode() + b"\0" + files[path])
+    stamp = digest.hexdigest()
+
+    class KernelFiles(caching.InTreeCacheLocator):
+        @classmethod
+        def from_function(cls, py_func, py_file):
+            if os.path.abspath(py_file) not in files:
+                return None
+            return super().from_function(py_func, py_file)
+
+        def get_source_stamp(self):
+            return stamp
+
+    caching.CacheImpl._locator_classes.insert(0, KernelFiles)
+
+
+def _register(numba, fn, inline: bool) -> None:
+    import warnings
+
+    from numba.core.errors import NumbaIRAssumptionWarning
+    from numba.extending import register_jitable
+    # the inliner's SSA check is pedantic about names it renames
+    warnings.filterwarnings("ignore", category=NumbaIRAssumptionWarning)
+    register_jitable(inline="always" if inline else "never")(fn)
+
+
+def jitable(fn, *, inline: bool = False):
+    """Let kernels call ``fn`` (plain Python, of a module that never imports numba): compiled
+    into them when they compile (``inline`` as for ``kernel``). Returns ``fn`` itself."""
+    _JITABLE.append((fn, inline))
+    if _started:
+        _register(sys.modules["numba"], fn, inline)
+    return fn
+
+
 def _compile_all() -> None:
+    global _started
     numba = _start_numba()
+    if not _started:
+        _started = True
+        _stamp_every_kernel_file(numba)
+        for fn, inline in _JITABLE:
+            _register(numba, fn, inline)
 
     for k in _KERNELS:
         if k.compiled is None:
-            options = dict(cache=True, nogil=True)
+            options = dict(cache=True, nogil=True, inline="always" if k.inline else "never")
             k.compiled = (numba.njit(k.signature, **options) if k.signature else numba.njit(**options))(k.fn)
     for k in _KERNELS:
         names = k.fn.__globals__
@@ -68,16 +152,18 @@ def _compile_all() -> None:
                 names[name] = value.compiled
 
 
-def kernel(fn=None, *, signature: str | None = None):
+def kernel(fn=None, *, signature: str | None = None, inline: bool = False):
     """``@kernel``, or ``@kernel(signature="float64(float64)")`` for a kernel that Python code
     calls with numbers of any type: its one signature is loaded with the others, and an int
-    is converted to it rather than compiled for (a compile in the middle of a run)."""
+    is converted to it rather than compiled for (a compile in the middle of a run).
+    ``inline=True``: a small kernel that other kernels call is compiled into each caller (numba's
+    IR inlining; a call costs about as much as the body), at some compile time per call site."""
     if fn is None:
-        return lambda f: Kernel(f, signature)
+        return lambda f: Kernel(f, signature, inline)
     return Kernel(fn)
 
 
-@kernel
+@kernel(inline=True)
 def store(out, values):
     """``out[j] = values[j]`` for a tuple of floats (a kernel's signals)."""
     for j in range(len(values)):

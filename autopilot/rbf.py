@@ -30,7 +30,7 @@ __all__ = ["RBFNetwork", "gaussians", "grid3"]
 _exp = math.exp
 
 
-@kernel
+@kernel(inline=True)
 def gaussians(axis, x, inv, out, at):
     """eq. (3) along one grid axis: ``out[at + j] = exp(-((x - c_j)/eps)^2)`` for the nodes c_j."""
     for j in range(axis.shape[0]):
@@ -38,7 +38,7 @@ def gaussians(axis, x, inv, out, at):
         out[at + j] = math.exp((c - x) * (x - c) * inv)
 
 
-@kernel
+@kernel(inline=True)
 def grid3(a0, a1, a2, i0, i1, i2, x0, x1, x2, out, scratch):
     """S of a 3-D grid into ``out[:n0 n1 n2]``: node (j0, j1, j2) is g0[j0] (g1[j1] g2[j2]);
     ``scratch`` holds n0 + n1 + n2 + n1 n2 floats."""

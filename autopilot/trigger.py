@@ -68,7 +68,7 @@ RELATIVE = 0
 DYNAMIC, NOISE_AWARE, STATIC, PERIODIC = range(4)
 
 
-@kernel
+@kernel(inline=True)
 def dynamic_decide(p, st, omega, held, t, dt):
     """eq. (21)-(22) corrected, one channel, one sample: True to transmit ``omega`` now."""
     h2a = p[H2] * abs(omega) + p[ABS]
@@ -107,7 +107,7 @@ def dynamic_decide(p, st, omega, held, t, dt):
     return False
 
 
-@kernel
+@kernel(inline=True)
 def noise_aware_decide(p, st, omega, held, t, dt):
     """The noise-aware trigger: omega's noise variance from its increments (EWMA of d^2/2 over
     NOISE_TC), the absolute term raised by NOISE_K of its standard deviations, then
@@ -121,7 +121,7 @@ def noise_aware_decide(p, st, omega, held, t, dt):
     return dynamic_decide(p, st, omega, held, t, dt)
 
 
-@kernel
+@kernel(inline=True)
 def static_decide(p, st, omega, held, t):
     """Fire when ``|held - omega| > relative |omega| + abs`` and the dwell has passed."""
     if st[STARTED] == 0.0:

@@ -18,6 +18,15 @@ _CHANNELS = ("u", "v", "r")
 _sin = math.sin
 
 
+def sines(amplitude, omega, phase, t):
+    """``sum_j a_j sin(w_j t + p_j)``, added in component order (a campaign's batch compiles
+    the same function; a padded component of amplitude 0 adds exactly 0)."""
+    d = 0.0
+    for j in range(len(amplitude)):
+        d += amplitude[j] * _sin(omega[j] * t + phase[j])
+    return d
+
+
 def _bound_of(terms):
     b = 0.0
     for a, _, _ in terms:
@@ -43,18 +52,13 @@ class Sinusoids:
         self.components = tuple(
             (ch, a, w, p) for ch in _CHANNELS for a, w, p in per_channel[ch]
         )
-        self._u, self._v, self._r = (tuple(per_channel[ch]) for ch in _CHANNELS)
-        self.bound = (_bound_of(self._u), _bound_of(self._v), _bound_of(self._r))
+        # per channel u, v, r: (amplitudes, omegas, phases)
+        self.channels = tuple(tuple(zip(*per_channel[ch])) or ((), (), ()) for ch in _CHANNELS)
+        self.bound = tuple(_bound_of(per_channel[ch]) for ch in _CHANNELS)
 
     def __call__(self, t):
-        du = dv = dr = 0.0
-        for a, w, p in self._u:
-            du += a * _sin(w * t + p)
-        for a, w, p in self._v:
-            dv += a * _sin(w * t + p)
-        for a, w, p in self._r:
-            dr += a * _sin(w * t + p)
-        return (du, dv, dr)
+        (au, wu, pu), (av, wv, pv), (ar, wr, pr) = self.channels
+        return (sines(au, wu, pu, t), sines(av, wv, pv, t), sines(ar, wr, pr, t))
 
     def __repr__(self):
         return f"{type(self).__name__}({list(self.components)!r})"

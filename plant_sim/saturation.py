@@ -43,9 +43,14 @@ def saturate(phi, tau_plus, tau_minus):
     if isinstance(phi, (float, int)):
         if phi != phi:
             raise ValueError("saturate: phi is NaN")
-        tau_m = tau_plus if phi >= 0.0 else tau_minus
-        return tau_m * math.erf(_HALF_SQRT_PI / tau_m * phi)
+        return erf_saturation(phi, tau_plus, tau_minus)
     return saturate_array(np.asarray(phi, dtype=float), tau_plus, tau_minus)
+
+
+def erf_saturation(phi, tau_plus, tau_minus):
+    """eq. (4) of one float, bounds not checked: the form a campaign's batch compiles too."""
+    tau_m = tau_plus if phi >= 0.0 else tau_minus
+    return tau_m * math.erf(_HALF_SQRT_PI / tau_m * phi)
 
 
 def saturate_array(phi, tau_plus, tau_minus):

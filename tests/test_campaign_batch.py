@@ -4,7 +4,9 @@ equal events, set-points and divergence, RMS and every error metric to 1e-9, on 
 boats of every controller variant (drawn boats: mass, inertia, coefficients, the controller's
 model, the -aw variants' actuator model, seas with random multisines, currents, initial
 offsets, every reference kind, both guidance forms). Both run the same compiled kernels of
-the autopilot core; what differs is the plant's numpy cos/sin and the metric sums (~1e-15)."""
+the autopilot core and the plant core's own RK4, so each boat's trajectory is its single run's
+bit for bit: the maxima, the final error, the events and the saturated share are equal; only
+the sums of the RMS and mean metrics are added in another order (at most 2.7e-15 measured)."""
 from __future__ import annotations
 
 import math
@@ -74,10 +76,10 @@ choice = [{{kind = "circle", radius = 4.0, speed = 0.2, center = [4.0, 0.0]}},
           {{kind = "figure_eight", size = 4.0, period = 90.0}},
           {{kind = "straight_line", heading = 0.5, speed = 0.2}}]
 """
-EXACT = ("events_u", "events_r", "setpoint_messages", "steps", "samples", "diverged")
-CLOSE = ("rms_position_error_m", "max_position_error_m", "final_position_error_m", "rms_heading_error_rad",
-         "setpoint_share", "min_inter_event_s", "mean_inter_event_s", "max_abs_tau_u_N", "max_abs_tau_r_Nm",
+EXACT = ("events_u", "events_r", "setpoint_messages", "steps", "samples", "diverged", "max_position_error_m",
+         "final_position_error_m", "setpoint_share", "min_inter_event_s", "max_abs_tau_u_N", "max_abs_tau_r_Nm",
          "saturated_fraction")
+CLOSE = ("rms_position_error_m", "rms_heading_error_rad", "mean_inter_event_s")
 
 
 def _sampled(scs) -> list[int]:

@@ -28,7 +28,7 @@ from bridge.scenario import Scenario
 
 
 
-@kernel
+@kernel(inline=True)
 def _decide(kind, p, st, omega, held, t, dt):
     if kind == DYNAMIC:
         return dynamic_decide(p, st, omega, held, t, dt)
@@ -39,7 +39,7 @@ def _decide(kind, p, st, omega, held, t, dt):
     return True
 
 
-@kernel
+@kernel(inline=True)
 def _triggers(kind, PU, SU, PR, SR, i, ou, orr, hu, hr, t, dt, fu, fr):
     """Both channels' triggers of boat ``i``; the held commands follow the events."""
     fu[i] = _decide(kind, PU[i], SU[i], ou, hu[i], t, dt)

@@ -1,115 +1,129 @@
-"""Many CyberShip II plants stepped at once: the plant core's RK4 (`plant_sim.dynamics.batch_rk4`,
-the same equations evaluated over arrays), its disturbances and eq. (4) saturation.
+"""Many CyberShip II plants stepped at once: each boat is the plant its single run builds
+(`plant_sim.node.build_plant`), and the plant core's own functions (`plant_sim.dynamics.rk4_step`,
+`plant_sim.disturbance.sines`, `plant_sim.saturation.erf_saturation`, plain Python) are
+compiled into one loop over boats (`autopilot.jit.jitable`).
 
-Each boat has its own coefficients, current, bounds, initial state and disturbance; all
-share the step ``dt``, the model and the time grid. Disturbances are the core's models
-(`plant_sim.node.build_disturbance` per boat) laid out as padded arrays of components:
-a missing component has amplitude 0 and adds exactly 0, so each boat's d(t) is the sum
-the single plant forms, in the same order.
+Each boat keeps its own model constants, current, bounds, initial state and disturbance; all
+share the step ``dt``, the model and the time grid. A boat's disturbance is laid out as its
+parts (sinusoids, random multisine) of components padded to one length: a padded component
+has amplitude 0 and adds exactly 0, so each boat's d(t) is the sum its single plant forms,
+in the same order, and its trajectory equals its single plant's bit for bit.
 """
 from __future__ import annotations
 
-import types
 from typing import Sequence
 
 import numpy as np
 
-from bridge.campaign.arrays import column
+from autopilot.jit import jitable, kernel
 from bridge.scenario import Scenario
-from plant_sim.disturbance import RandomMultisine, Sinusoids
-from plant_sim.dynamics import MODELS, _current_ned, batch_rk4
-from plant_sim.saturation import saturate_array
+from plant_sim import dynamics, disturbance, saturation
+from plant_sim.disturbance import NoDisturbance, Sinusoids, Sum
+from plant_sim.node import build_plant
 
-_COEFFICIENTS = ("m11", "m22", "m23", "m33", "X_u", "X_uu", "X_uuu", "Y_v", "Y_vv", "Y_rv", "Y_r", "Y_vr", "Y_rr",
-                 "N_v", "N_vv", "N_rv", "N_r", "N_vr", "N_rr")
-
-
-def _parts(sc: Scenario) -> tuple:
-    """(sinusoids, random multisine) of one scenario, each a core model or None."""
-    sinus = Sinusoids(sc.sinusoids) if sc.sinusoids else None
-    r = sc.random
-    random = None
-    if r is not None and any(a > 0 for a in r["amplitude"]):
-        random = RandomMultisine(seed=r["seed"], amplitude=tuple(r["amplitude"]), band=tuple(r["band"]),
-                                 n_components=r["components"])
-    return sinus, random
+for _fn in (dynamics.fossen_accel, dynamics.paper_eq7_accel, disturbance.sines, saturation.erf_saturation):
+    jitable(_fn, inline=True)
+for _fn in (dynamics.rates, dynamics.rk4_step):
+    jitable(_fn)
+rk4_step, sines, erf_saturation = dynamics.rk4_step, disturbance.sines, saturation.erf_saturation
 
 
-class _Components:
-    """One disturbance part over all boats: per channel, (K, N) amplitude, omega and phase."""
+def _parts(d) -> list[Sinusoids]:
+    """The sinusoid parts of a single plant's disturbance, in its order of summation."""
+    if isinstance(d, NoDisturbance):
+        return []
+    if isinstance(d, Sum):
+        return [q for p in d.parts for q in _parts(p)]
+    if isinstance(d, Sinusoids):
+        return [d]
+    raise ValueError(f"the batch engine has no array form of the disturbance {d!r}")
 
-    def __init__(self, models: list):
-        self.channels = []
-        for ch in ("_u", "_v", "_r"):
-            lists = [getattr(m, ch) if m is not None else () for m in models]
-            k = max((len(x) for x in lists), default=0)
-            a = np.zeros((k, len(models)))
-            w = np.zeros((k, len(models)))
-            p = np.zeros((k, len(models)))
-            for i, comps in enumerate(lists):
-                for j, (aj, wj, pj) in enumerate(comps):
-                    a[j, i], w[j, i], p[j, i] = aj, wj, pj
-            self.channels.append((a, w, p) if k else None)
 
-    def __call__(self, t: float, zero: np.ndarray) -> list[np.ndarray]:
-        # Sinusoids.__call__: d += a sin(w t + p) in component order (np.add.reduce on axis 0 is
-        # sequential); a padded component adds exactly 0
-        return [zero if c is None else np.add.reduce(c[0] * np.sin(c[1] * t + c[2]), axis=0)
-                for c in self.channels]
+@kernel(inline=True)
+def _disturbance(A, W, P, i, t):
+    """(d_u, d_v, d_r) of boat ``i`` at ``t``: its parts' sums added in order (``Sum``)."""
+    d_u = d_v = d_r = 0.0
+    for part in range(A.shape[0]):
+        d_u += sines(A[part, 0, i], W[part, 0, i], P[part, 0, i], t)
+        d_v += sines(A[part, 1, i], W[part, 1, i], P[part, 1, i], t)
+        d_r += sines(A[part, 2, i], W[part, 2, i], P[part, 2, i], t)
+    return d_u, d_v, d_r
+
+
+@kernel
+def _advance(model, K, current, V, tau, A, W, P, X, k0, dt, steps):
+    """``steps`` RK4 steps of every boat from step ``k0``: row i of X is boat i's state."""
+    for i in range(X.shape[0]):
+        x, y, psi, u, v, r = X[i]
+        vx, vy = V[i, 0], V[i, 1]
+        tau_u, tau_r = tau[i, 0], tau[i, 1]
+        for j in range(steps):
+            t = 0.0 + (k0 + j) * dt  # Plant.step: t = t0 + k dt
+            du0, dv0, dr0 = _disturbance(A, W, P, i, t)
+            duh, dvh, drh = _disturbance(A, W, P, i, t + 0.5 * dt)
+            du1, dv1, dr1 = _disturbance(A, W, P, i, t + dt)
+            x, y, psi, u, v, r = rk4_step(model, K[i], current[i], vx, vy, x, y, psi, u, v, r, tau_u, tau_r,
+                                          du0, dv0, dr0, duh, dvh, drh, du1, dv1, dr1, dt)
+        X[i, 0], X[i, 1], X[i, 2], X[i, 3], X[i, 4], X[i, 5] = x, y, psi, u, v, r
+
+
+@kernel
+def _command(mask, phi, bounds, tau):
+    """Boats in ``mask`` hold the new command: tau = eq. (4) of phi (``Plant.set_command``)."""
+    for i in range(mask.shape[0]):
+        if mask[i]:
+            tau[i, 0] = erf_saturation(phi[i, 0], bounds[i, 1], bounds[i, 0])
+            tau[i, 1] = erf_saturation(phi[i, 1], bounds[i, 3], bounds[i, 2])
 
 
 class BatchPlant:
     """``state`` = (x, y, psi, u, v, r) arrays; ``set_command(mask, phi_u, phi_r)``; ``advance(n)``."""
 
     def __init__(self, scenarios: Sequence[Scenario]):
-        sc0 = scenarios[0]
-        n = len(scenarios)
+        plants = [build_plant(s) for s in scenarios]  # what a single run builds
+        n = len(plants)
         self.n = n
-        self.dt = sc0.dt
-        coeffs = types.SimpleNamespace(**{k: column(scenarios, lambda s, k=k: getattr(s.coefficients, k))
-                                          for k in _COEFFICIENTS})
-        ned = [_current_ned(s.current) or (0.0, 0.0) for s in scenarios]
-        current = (np.array([c[0] for c in ned]), np.array([c[1] for c in ned]))
-        self._rk4 = batch_rk4(MODELS[sc0.model], coeffs, current, np.cos, np.sin)
-        self.tau_minus_u = column(scenarios, lambda s: s.bounds_u[0])
-        self.tau_plus_u = column(scenarios, lambda s: s.bounds_u[1])
-        self.tau_minus_r = column(scenarios, lambda s: s.bounds_r[0])
-        self.tau_plus_r = column(scenarios, lambda s: s.bounds_r[1])
-        init = np.array([s.initial_state for s in scenarios], dtype=float).reshape(n, 6)
-        self.state = tuple(init[:, i].copy() for i in range(6))
-        parts = [_parts(s) for s in scenarios]
-        self._sinus = _Components([p[0] for p in parts])
-        self._random = _Components([p[1] for p in parts])
-        self._zero = np.zeros(n)
+        self.dt = plants[0].dt
+        self.model = plants[0].model.code
+        self.K = np.array([p.model.constants for p in plants])
+        self.current = np.array([p.model.has_current for p in plants], dtype=np.bool_)
+        self.V = np.array([p.model.current_ned for p in plants]).reshape(n, 2)
+        self.bounds = np.array([(*p.bounds_u, *p.bounds_r) for p in plants]).reshape(n, 4)
+        self.tau_minus_u, self.tau_plus_u, self.tau_minus_r, self.tau_plus_r = self.bounds.T
+        self.X = np.array([p.state for p in plants]).reshape(n, 6)
+        parts = [_parts(p.disturbance) for p in plants]
+        n_parts = max((len(q) for q in parts), default=0)
+        n_comp = max((len(ch[0]) for q in parts for part in q for ch in part.channels), default=0)
+        self.A, self.W, self.P = (np.zeros((n_parts, 3, n, n_comp)) for _ in range(3))
+        for i, q in enumerate(parts):
+            for j, part in enumerate(q):
+                for c, (a, w, p) in enumerate(part.channels):
+                    self.A[j, c, i, :len(a)], self.W[j, c, i, :len(a)], self.P[j, c, i, :len(a)] = a, w, p
         self.k = 0
         self.t = 0.0
-        self.phi_u = np.zeros(n)
-        self.phi_r = np.zeros(n)
-        self.tau_u = self._saturate_u(self.phi_u)
-        self.tau_r = self._saturate_r(self.phi_r)
+        self.phi = np.zeros((n, 2))
+        self.tau = np.array([p.tau for p in plants]).reshape(n, 2)
 
-    def _saturate_u(self, phi):
-        return saturate_array(phi, self.tau_plus_u, self.tau_minus_u)
+    @property
+    def state(self) -> tuple[np.ndarray, ...]:
+        return tuple(self.X.T)
 
-    def _saturate_r(self, phi):
-        return saturate_array(phi, self.tau_plus_r, self.tau_minus_r)
+    @property
+    def tau_u(self) -> np.ndarray:
+        return self.tau[:, 0]
 
-    def disturbance(self, t: float):
-        """(d_u, d_v, d_r) arrays at t: the sinusoids, plus the random multisine (core `Sum` order)."""
-        zero = self._zero
-        su, sv, sr = self._sinus(t, zero)
-        ru, rv, rr = self._random(t, zero)
-        return su + ru, sv + rv, sr + rr
+    @property
+    def tau_r(self) -> np.ndarray:
+        return self.tau[:, 1]
 
     def set_command(self, mask: np.ndarray, phi_u: np.ndarray, phi_r: np.ndarray) -> None:
         """Boats in ``mask`` hold the new command (``Plant.set_command``: tau = saturate(phi))."""
-        self.phi_u = np.where(mask, phi_u, self.phi_u)
-        self.phi_r = np.where(mask, phi_r, self.phi_r)
-        self.tau_u = self._saturate_u(self.phi_u)
-        self.tau_r = self._saturate_r(self.phi_r)
+        self.phi[mask, 0] = phi_u[mask]
+        self.phi[mask, 1] = phi_r[mask]
+        _command(mask, self.phi, self.bounds, self.tau)
 
     def advance(self, steps: int) -> None:
-        for _ in range(steps):
-            self.state = self._rk4(self.state, self.tau_u, self.tau_r, self.t, self.dt, self.disturbance)
-            self.k += 1
-            self.t = 0.0 + self.k * self.dt  # Plant.step: t = t0 + k dt
+        _advance(self.model, self.K, self.current, self.V, self.tau, self.A, self.W, self.P, self.X, self.k,
+                 self.dt, steps)
+        self.k += steps
+        self.t = 0.0 + self.k * self.dt
