@@ -62,8 +62,9 @@ def position_error(result: RunResult) -> np.ndarray:
 
 
 def outside_telemetry_limits(state) -> np.ndarray:
-    """Per entry of the six columns ``(x, y, psi, u, v, r)`` (samples of one run, or boats of a
-    batch): True where one is not finite or beyond what the telemetry carries (TELEMETRY_LIMITS)."""
+    """Per sample of the six columns ``(x, y, psi, u, v, r)`` of one run: True where one is not
+    finite or beyond what the telemetry carries (TELEMETRY_LIMITS; the batch engine checks each
+    boat's telemetry against the same limits as it encodes it, `bridge.campaign.engine`)."""
     return ~np.all(np.abs(np.stack(state)) <= _LIMITS, axis=0)
 
 

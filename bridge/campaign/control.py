@@ -113,11 +113,13 @@ class BatchAutopilot:
     def psi_e(self) -> np.ndarray:
         return self.sig[:, LOS_PSI_E if self.los_pid else PSI_E]
 
-    def step(self, t: float, state, ref) -> tuple[np.ndarray, np.ndarray]:
+    def step(self, t: float, state: np.ndarray, ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """One sample of every boat: ``state`` rows x, y, psi, u, v, r and ``ref`` rows x_r, y_r,
+        xd_r, yd_r (float arrays, one column per boat). Returns the channels that fired (arrays
+        the next step overwrites)."""
         dt = sample_interval(self._t_prev, t)
         self._t_prev = t
-        x, y, psi, u, v, r = (np.ascontiguousarray(a, dtype=float) for a in state)
-        ref = np.ascontiguousarray(np.array(ref[:4], dtype=float))
+        x, y, psi, u, v, r = state
         fu, fr = self.fired_u, self.fired_r
         args = (x, y, psi, u, v, r, ref, float(dt), self.held_u, self.held_r, self.kind, *self.triggers,
                 float(t), fu, fr)
@@ -125,4 +127,4 @@ class BatchAutopilot:
             _step_los_pid(*self.law, self.sig, *args)
         else:
             _step_backstepping(*self.law, self.sig, *args)
-        return fu.copy(), fr.copy()
+        return fu, fr

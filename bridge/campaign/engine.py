@@ -13,6 +13,7 @@ batch keeps stepping it and its metrics mean only "lost".
 """
 from __future__ import annotations
 
+import math
 import time
 from typing import Callable, Sequence
 
@@ -21,11 +22,16 @@ import numpy as np
 from bridge.campaign.control import BatchAutopilot
 from bridge.campaign.plant import BatchPlant
 from bridge.campaign.reference import BatchReference
-from bridge.link.wire import phi_scale, usec
-from bridge.results import SATURATED_SHARE, outside_telemetry_limits
+from autopilot.jit import kernel
+from bridge.link.wire import TELEMETRY_LIMITS, phi_scale, usec
+from bridge.results import SATURATED_SHARE
 from bridge.scenario import Scenario
+from plant_sim.saturation import erf_saturation
 
-_F32 = np.float32
+_ACC = ("max_tau_u", "max_tau_r", "saturated", "sum_e2", "max_e", "err", "sum_psi2", "n_psi", "setpoints")
+MAX_TAU_U, MAX_TAU_R, SATURATED, SUM_E2, MAX_E, ERR, SUM_PSI2, N_PSI, SETPOINTS = range(len(_ACC))
+_EVENTS = ("count", "last", "min_gap", "sum_gap", "gaps")
+COUNT, LAST, MIN_GAP, SUM_GAP, GAPS = range(len(_EVENTS))
 UNIFORM = ("dt", "sensor_every", "duration", "settle_time", "model")
 
 
@@ -48,28 +54,81 @@ def refusal(scenarios: Sequence[Scenario]) -> str | None:
     return None
 
 
-def _wire(a: np.ndarray) -> np.ndarray:
-    return a.astype(_F32).astype(float)
+@kernel
+def _observe(X, tau, bounds, ref, after, limits, sat_share, meas, acc, diverged):
+    """One sample of every boat before its controller runs: the plant's record (the saturated
+    share, the largest |tau|, the tracking error, into ``acc`` rows MAX_TAU_U, MAX_TAU_R,
+    SATURATED, SUM_E2, MAX_E, ERR), and the telemetry as the wire carries it into ``meas``
+    (float32 pose and body rates, the heading through a float32 quaternion); ``diverged`` marks
+    a boat whose telemetry leaves the wire's limits or is not finite."""
+    for i in range(X.shape[0]):
+        x, y, psi, u, v, r = X[i]
+        tu, tr = tau[i, 0], tau[i, 1]
+        acc[MAX_TAU_U, i] = max(acc[MAX_TAU_U, i], abs(tu))
+        acc[MAX_TAU_R, i] = max(acc[MAX_TAU_R, i], abs(tr))
+        share_u = tu / bounds[i, 1] if tu >= 0.0 else tu / bounds[i, 0]
+        share_r = tr / bounds[i, 3] if tr >= 0.0 else tr / bounds[i, 2]
+        if share_u >= sat_share or share_r >= sat_share:
+            acc[SATURATED, i] += 1.0
+        err = math.hypot(x - ref[0, i], y - ref[1, i])  # bridge.results.position_error
+        acc[ERR, i] = err
+        if after:
+            acc[SUM_E2, i] += err * err
+            m = acc[MAX_E, i]
+            if err > m or err != err:  # np.maximum: NaN wins
+                acc[MAX_E, i] = err
+        q0 = np.float64(np.float32(math.cos(0.5 * psi)))
+        q3 = np.float64(np.float32(math.sin(0.5 * psi)))
+        meas[0, i] = np.float64(np.float32(x))
+        meas[1, i] = np.float64(np.float32(y))
+        meas[2, i] = 2.0 * math.atan2(q3, q0)
+        meas[3, i] = np.float64(np.float32(u))
+        meas[4, i] = np.float64(np.float32(v))
+        meas[5, i] = np.float64(np.float32(r))
+        for j in range(6):
+            if not abs(meas[j, i]) <= limits[j]:
+                diverged[i] = True
 
 
-class _Events:
-    """Per-channel event counts and inter-event gaps on the wire's microsecond clock."""
+@kernel
+def _events(fired, t_usec, ev):
+    """A channel's event counts and inter-event gaps on the wire's microsecond clock (rows
+    COUNT, LAST, MIN_GAP, SUM_GAP, GAPS of ``ev``)."""
+    for i in range(fired.shape[0]):
+        if fired[i]:
+            last = ev[LAST, i]
+            if last >= 0:
+                gap = t_usec - last
+                ev[MIN_GAP, i] = min(ev[MIN_GAP, i], gap)
+                ev[SUM_GAP, i] += gap
+                ev[GAPS, i] += 1
+            ev[LAST, i] = t_usec
+            ev[COUNT, i] += 1
 
-    def __init__(self, n: int):
-        self.count = np.zeros(n, dtype=np.int64)
-        self.last = np.full(n, -1, dtype=np.int64)
-        self.min_gap = np.full(n, np.iinfo(np.int64).max, dtype=np.int64)
-        self.sum_gap = np.zeros(n, dtype=np.int64)
-        self.gaps = np.zeros(n, dtype=np.int64)
 
-    def add(self, fired: np.ndarray, t_usec: int) -> None:
-        seen = fired & (self.last >= 0)
-        gap = t_usec - self.last
-        self.min_gap = np.where(seen, np.minimum(self.min_gap, gap), self.min_gap)
-        self.sum_gap += np.where(seen, gap, 0)
-        self.gaps += seen
-        self.last = np.where(fired, t_usec, self.last)
-        self.count += fired
+@kernel
+def _record(fu, fr, t_usec, ev_u, ev_r, psi_e, after, acc, held_u, held_r, scale, phi, bounds, tau):
+    """After every boat's controller: its events, its heading error (rows SUM_PSI2, N_PSI), and a
+    set-point, when one channel fired, applied as the wire carries it (``phi / S`` clipped to
+    +-1 in float32, times S) through eq. (4) (``Plant.set_command``)."""
+    _events(fu, t_usec, ev_u)
+    _events(fr, t_usec, ev_r)
+    for i in range(fu.shape[0]):
+        if after:
+            pe = psi_e[i]
+            if math.isfinite(pe):
+                acc[SUM_PSI2, i] += pe * pe
+                acc[N_PSI, i] += 1.0
+        if fu[i] or fr[i]:
+            acc[SETPOINTS, i] += 1.0
+            c_u = held_u[i] / scale[i, 0]
+            c_r = held_r[i] / scale[i, 1]
+            c_u = 1.0 if c_u > 1.0 else (-1.0 if c_u < -1.0 else c_u)  # np.clip: NaN stays NaN
+            c_r = 1.0 if c_r > 1.0 else (-1.0 if c_r < -1.0 else c_r)
+            phi[i, 0] = np.float64(np.float32(c_u)) * scale[i, 0]
+            phi[i, 1] = np.float64(np.float32(c_r)) * scale[i, 1]
+            tau[i, 0] = erf_saturation(phi[i, 0], bounds[i, 1], bounds[i, 0])
+            tau[i, 1] = erf_saturation(phi[i, 1], bounds[i, 3], bounds[i, 2])
 
 
 GROUP = 1024  # boats stepped together: past about a thousand, numpy's temporaries leave the cache
@@ -106,70 +165,42 @@ def _simulate(scenarios: Sequence[Scenario], variant: str, progress: Callable[[f
     plant = BatchPlant(scenarios)
     ap = BatchAutopilot(scenarios, variant)
     ref = BatchReference([s.reference for s in scenarios])
-    scale_u = np.array([phi_scale(s.bounds_u) for s in scenarios])
-    scale_r = np.array([phi_scale(s.bounds_r) for s in scenarios])
+    scale = np.array([(phi_scale(s.bounds_u), phi_scale(s.bounds_r)) for s in scenarios]).reshape(n, 2)
     samples, every, settle = sc0.samples, sc0.sensor_every, sc0.settle_time - 1e-9
-    ev_u, ev_r = _Events(n), _Events(n)
-    sum_e2 = np.zeros(n)
-    max_e = np.zeros(n)
-    err = np.full(n, np.nan)
-    sum_psi2 = np.zeros(n)
-    n_psi = np.zeros(n, dtype=np.int64)
+    limits = np.array(TELEMETRY_LIMITS)
+    acc = np.zeros((len(_ACC), n))
+    acc[ERR] = np.nan
+    ev_u, ev_r = (np.zeros((len(_EVENTS), n), dtype=np.int64) for _ in range(2))
+    for ev in (ev_u, ev_r):
+        ev[LAST] = -1
+        ev[MIN_GAP] = np.iinfo(np.int64).max
+    meas = np.zeros((6, n))
+    diverged = np.zeros(n, dtype=np.bool_)
     n_after = 0
-    saturated = np.zeros(n, dtype=np.int64)
-    max_tau_u = np.zeros(n)
-    max_tau_r = np.zeros(n)
-    setpoints = np.zeros(n, dtype=np.int64)
-    diverged = np.zeros(n, dtype=bool)
     report = max(1, samples // 100)
-    with np.errstate(all="ignore"):
-        for k in range(samples):
-            t = plant.t
-            x, y, psi, u, v, r = plant.state
-            # the plant's record at this sample (before this sample's set-point)
-            tu_, tr_ = plant.tau_u, plant.tau_r
-            max_tau_u = np.maximum(max_tau_u, np.abs(tu_))
-            max_tau_r = np.maximum(max_tau_r, np.abs(tr_))
-            share_u = np.where(tu_ >= 0, tu_ / plant.tau_plus_u, tu_ / plant.tau_minus_u)
-            share_r = np.where(tr_ >= 0, tr_ / plant.tau_plus_r, tr_ / plant.tau_minus_r)
-            saturated += (share_u >= SATURATED_SHARE) | (share_r >= SATURATED_SHARE)
-            ref_t = ref(t)
-            err = np.hypot(x - ref_t[0], y - ref_t[1])  # bridge.results.position_error
-            after = t >= settle
-            if after:
-                n_after += 1
-                sum_e2 += err * err
-                max_e = np.maximum(max_e, err)
-            # telemetry as the wire carries it
-            t_usec = usec(t)
-            tt = t_usec * 1e-6
-            half = 0.5 * psi
-            q0 = _wire(np.cos(half))
-            q3 = _wire(np.sin(half))
-            meas = (_wire(x), _wire(y), 2.0 * np.arctan2(q3, q0), _wire(u), _wire(v), _wire(r))
-            diverged |= outside_telemetry_limits(meas)
-            fu, fr = ap.step(tt, meas, ref(tt) if tt != t else ref_t)  # the controller runs on the wire's clock
-            if after:
-                pe = ap.psi_e
-                ok = np.isfinite(pe)
-                sum_psi2 += np.where(ok, pe * pe, 0.0)
-                n_psi += ok
-            ev_u.add(fu, t_usec)
-            ev_r.add(fr, t_usec)
-            sent = fu | fr
-            setpoints += sent
-            if sent.any():
-                c_u = _wire(np.clip(ap.held_u / scale_u, -1.0, 1.0))
-                c_r = _wire(np.clip(ap.held_r / scale_r, -1.0, 1.0))
-                plant.set_command(sent, c_u * scale_u, c_r * scale_r)
-            plant.advance(every)
-            if k % report == 0:
-                progress(k / samples)
+    for k in range(samples):
+        t = plant.t
+        ref_t = ref(t)
+        after = t >= settle
+        n_after += after
+        # the plant's record at this sample (before this sample's set-point), and its telemetry
+        _observe(plant.X, plant.tau, plant.bounds, ref_t, after, limits, SATURATED_SHARE, meas, acc, diverged)
+        t_usec = usec(t)
+        tt = t_usec * 1e-6
+        fu, fr = ap.step(tt, meas, ref(tt) if tt != t else ref_t)  # the controller runs on the wire's clock
+        _record(fu, fr, t_usec, ev_u, ev_r, ap.psi_e, after, acc, ap.held_u, ap.held_r, scale, plant.phi,
+                plant.bounds, plant.tau)
+        plant.advance(every)
+        if k % report == 0:
+            progress(k / samples)
     wall = time.perf_counter() - t0
     steps = samples * every
-    gaps = ev_u.gaps + ev_r.gaps
-    min_gap = np.minimum(np.where(ev_u.gaps > 0, ev_u.min_gap, np.iinfo(np.int64).max),
-                         np.where(ev_r.gaps > 0, ev_r.min_gap, np.iinfo(np.int64).max))
+    gaps = ev_u[GAPS] + ev_r[GAPS]
+    big = np.iinfo(np.int64).max
+    min_gap = np.minimum(np.where(ev_u[GAPS] > 0, ev_u[MIN_GAP], big), np.where(ev_r[GAPS] > 0, ev_r[MIN_GAP], big))
+    setpoints = acc[SETPOINTS].astype(np.int64)
+    n_psi = acc[N_PSI].astype(np.int64)
+    err = acc[ERR]
     with np.errstate(all="ignore"):
         return {
             "duration_s": np.full(n, samples * sc0.sensor_period),
@@ -177,20 +208,20 @@ def _simulate(scenarios: Sequence[Scenario], variant: str, progress: Callable[[f
             "steps": np.full(n, steps),
             "samples": np.full(n, samples),
             "settle_time_s": np.full(n, sc0.settle_time),
-            "rms_position_error_m": np.sqrt(sum_e2 / n_after) if n_after else np.full(n, np.nan),
-            "max_position_error_m": max_e if n_after else np.full(n, np.nan),
+            "rms_position_error_m": np.sqrt(acc[SUM_E2] / n_after) if n_after else np.full(n, np.nan),
+            "max_position_error_m": acc[MAX_E] if n_after else np.full(n, np.nan),
             "final_position_error_m": err,
-            "rms_heading_error_rad": np.where(n_psi > 0, np.sqrt(sum_psi2 / np.maximum(n_psi, 1)), np.nan),
-            "events_u": ev_u.count,
-            "events_r": ev_r.count,
+            "rms_heading_error_rad": np.where(n_psi > 0, np.sqrt(acc[SUM_PSI2] / np.maximum(n_psi, 1)), np.nan),
+            "events_u": ev_u[COUNT],
+            "events_r": ev_r[COUNT],
             "setpoint_messages": setpoints,
             "setpoint_share": setpoints / steps,
             "min_inter_event_s": np.where(gaps > 0, min_gap * 1e-6, np.nan),
-            "mean_inter_event_s": np.where(gaps > 0, (ev_u.sum_gap + ev_r.sum_gap) * 1e-6 / np.maximum(gaps, 1),
+            "mean_inter_event_s": np.where(gaps > 0, (ev_u[SUM_GAP] + ev_r[SUM_GAP]) * 1e-6 / np.maximum(gaps, 1),
                                            np.nan),
-            "max_abs_tau_u_N": max_tau_u,
-            "max_abs_tau_r_Nm": max_tau_r,
-            "saturated_fraction": saturated / samples,
+            "max_abs_tau_u_N": acc[MAX_TAU_U],
+            "max_abs_tau_r_Nm": acc[MAX_TAU_R],
+            "saturated_fraction": acc[SATURATED].astype(np.int64) / samples,
             "diverged": diverged | ~np.isfinite(err),
             "wall_time_s": np.full(n, wall / n),
             "steps_per_s": np.full(n, steps * n / wall),

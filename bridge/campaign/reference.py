@@ -1,7 +1,7 @@
 """The reference trajectories of many boats at once: each boat's `autopilot.reference` object
 (validated by the core, one parameter set per boat, kinds mixed) evaluated by the core's own
 kernel, ``reference_at``, in a compiled loop over boats.
-``BatchReference(specs)(t) -> (x_r, y_r, xd, yd)`` arrays, bit-equal to each object's ``ref(t)``.
+``BatchReference(specs)(t)`` -> rows x_r, y_r, xd, yd (a (4, boats) array), bit-equal to each object's ``ref(t)``.
 """
 from __future__ import annotations
 
@@ -31,7 +31,7 @@ class BatchReference:
         for row, o in zip(self.params, objs):
             row[:len(o.params)] = o.params
 
-    def __call__(self, t: float) -> tuple[np.ndarray, ...]:
+    def __call__(self, t: float) -> np.ndarray:
         out = np.empty((4, len(self.codes)))
         _evaluate(self.codes, self.params, float(t), out)
-        return tuple(out)
+        return out
