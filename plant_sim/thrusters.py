@@ -65,25 +65,30 @@ class Thruster:
         def limit(rate):
             return math.inf if rate == 0.0 else rate * dt
 
-        self._ahead = (gain(p.time_constant), limit(p.rate))
-        self._astern = (gain(p.time_constant_reverse), limit(p.rate_reverse))
-
-    def target(self, phi: float) -> float:
-        p = self.params
-        phi = min(self.hi, max(self.lo, phi))
-        if abs(phi) < p.deadband:
-            return 0.0
-        if p.resolution > 0.0:
-            return round(phi / p.resolution) * p.resolution
-        return phi
+        # thruster_step's constants
+        self.constants = (self.lo, self.hi, p.deadband, p.resolution, gain(p.time_constant), limit(p.rate),
+                          gain(p.time_constant_reverse), limit(p.rate_reverse))
 
     def step(self, phi: float) -> float:
-        target = self.target(phi)
-        g, lim = self._astern if target < 0.0 else self._ahead
-        df = (target - self.f) * g
-        if df > lim:
-            df = lim
-        elif df < -lim:
-            df = -lim
-        self.f += df
+        self.f = thruster_step(*self.constants, self.f, phi)
         return self.f
+
+
+def thruster_step(lo, hi, deadband, resolution, g_ahead, lim_ahead, g_astern, lim_astern, f, phi):
+    """One step of one channel from output ``f`` with ``phi`` demanded (steps 0-4 above; ``g`` the
+    lag's gain ``1 - exp(-dt/T)``, ``lim`` the rate bound ``rate dt``, ahead and astern): the new
+    output. Plain Python: a campaign's batch compiles the same function."""
+    phi = min(hi, max(lo, phi))
+    if abs(phi) < deadband:
+        target = 0.0
+    elif resolution > 0.0:
+        target = round(phi / resolution) * resolution
+    else:
+        target = phi
+    g, lim = (g_astern, lim_astern) if target < 0.0 else (g_ahead, lim_ahead)
+    df = (target - f) * g
+    if df > lim:
+        df = lim
+    elif df < -lim:
+        df = -lim
+    return f + df

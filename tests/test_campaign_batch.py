@@ -131,3 +131,56 @@ def test_batch_references_equal_the_core(rng=np.random.default_rng(5)):
         for i, s in enumerate(specs):
             want = reference_from(s)(float(t))[:4]
             assert tuple(float(g[i]) for g in got) == want
+
+
+THRUSTERS = """
+[campaign]
+name = "thrusters"
+scenario = "cs2-hil-truth"
+controllers = ["paper"]
+runs = 3
+seed = 4
+
+[set]
+"scenario.duration" = 8.0
+"scenario.settle_time" = 3.0
+"thrusters.surge.deadband" = 0.02
+"thrusters.yaw.resolution" = 0.01
+
+[vary."thrusters.surge.time_constant"]
+uniform = [0.5, 1.5]
+relative = true
+also = ["thrusters.surge.time_constant_reverse"]
+
+[vary."thrusters.yaw.rate"]
+log_uniform = [0.5, 2.0]
+relative = true
+also = ["thrusters.yaw.rate_reverse"]
+
+[vary."disturbance.scale"]
+uniform = [0.0, 2.0]
+
+[vary."autopilot.actuators.time_scale"]
+uniform = [0.5, 2.0]
+"""
+
+
+@pytest.mark.parametrize("variant", ["paper", "paper-aw", "noise-aware-aw"])
+def test_batch_equals_single_runs_with_thrusters(tmp_path, variant):
+    """The boat's thrusters (lag, rate limit, deadband, quantisation, stepped with the plant) in
+    the batch engine: each boat flies its single run's trajectory."""
+    path = tmp_path / "thrusters.toml"
+    path.write_text(THRUSTERS)
+    camp = spec.load(path)
+    assert camp.paths == {"paper": "batch"}
+    scs = [camp.scenario(i) for i in range(camp.runs)]
+    assert all(s.thrusters is not None and not s.sensing for s in scs)
+    assert len({s.thrusters for s in scs}) == camp.runs
+    batch = simulate(scs, variant)
+    assert not batch["diverged"].any()
+    for i, sc in enumerate(scs):
+        one = single.row(sc, variant)
+        for key in EXACT:
+            assert batch[key][i] == one[key], (variant, i, key)
+        for key in CLOSE:
+            assert abs(float(batch[key][i]) - one[key]) <= 1e-9, (variant, i, key)

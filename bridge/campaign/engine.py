@@ -47,8 +47,8 @@ def refusal(scenarios: Sequence[Scenario]) -> str | None:
     """Why the batch engine cannot fly these boats (a campaign flies them with the single-run
     core, bridge.campaign.single), or None when it can: it flies every variant."""
     for s in scenarios:
-        if s.sensing or s.thrusters is not None:
-            return "the batch engine flies ground truth and instant thrusters, not [sensors] or [thrusters]"
+        if s.sensing:
+            return "the batch engine flies ground truth, not [sensors]"
         if s.gains.dt_max < s.sensor_period:
             return f"controller.dt_max ({s.gains.dt_max:g} s) is below the sample period"
     return None
@@ -107,10 +107,11 @@ def _events(fired, t_usec, ev):
 
 
 @kernel
-def _record(fu, fr, t_usec, ev_u, ev_r, psi_e, after, acc, held_u, held_r, scale, phi, bounds, tau):
+def _record(fu, fr, t_usec, ev_u, ev_r, psi_e, after, acc, held_u, held_r, scale, phi, bounds, tau, thrust):
     """After every boat's controller: its events, its heading error (rows SUM_PSI2, N_PSI), and a
-    set-point, when one channel fired, applied as the wire carries it (``phi / S`` clipped to
-    +-1 in float32, times S) through eq. (4) (``Plant.set_command``)."""
+    set-point, when one channel fired, held as the wire carries it (``phi / S`` clipped to
+    +-1 in float32, times S): applied through eq. (4), or by the boat's thrusters from its next
+    step (``Plant.set_command``)."""
     _events(fu, t_usec, ev_u)
     _events(fr, t_usec, ev_r)
     for i in range(fu.shape[0]):
@@ -127,6 +128,8 @@ def _record(fu, fr, t_usec, ev_u, ev_r, psi_e, after, acc, held_u, held_r, scale
             c_r = 1.0 if c_r > 1.0 else (-1.0 if c_r < -1.0 else c_r)
             phi[i, 0] = np.float64(np.float32(c_u)) * scale[i, 0]
             phi[i, 1] = np.float64(np.float32(c_r)) * scale[i, 1]
+            if thrust[i]:
+                continue
             tau[i, 0] = erf_saturation(phi[i, 0], bounds[i, 1], bounds[i, 0])
             tau[i, 1] = erf_saturation(phi[i, 1], bounds[i, 3], bounds[i, 2])
 
@@ -189,7 +192,7 @@ def _simulate(scenarios: Sequence[Scenario], variant: str, progress: Callable[[f
         tt = t_usec * 1e-6
         fu, fr = ap.step(tt, meas, ref(tt) if tt != t else ref_t)  # the controller runs on the wire's clock
         _record(fu, fr, t_usec, ev_u, ev_r, ap.psi_e, after, acc, ap.held_u, ap.held_r, scale, plant.phi,
-                plant.bounds, plant.tau)
+                plant.bounds, plant.tau, plant.thrust)
         plant.advance(every)
         if k % report == 0:
             progress(k / samples)

@@ -17,15 +17,17 @@ import numpy as np
 
 from autopilot.jit import jitable, kernel
 from bridge.scenario import Scenario
-from plant_sim import dynamics, disturbance, saturation
+from plant_sim import dynamics, disturbance, saturation, thrusters
 from plant_sim.disturbance import NoDisturbance, Sinusoids, Sum
 from plant_sim.node import build_plant
 
-for _fn in (dynamics.fossen_accel, dynamics.paper_eq7_accel, disturbance.sines, saturation.erf_saturation):
+for _fn in (dynamics.fossen_accel, dynamics.paper_eq7_accel, disturbance.sines, saturation.erf_saturation,
+            thrusters.thruster_step):
     jitable(_fn, inline=True)
 for _fn in (dynamics.rates, dynamics.rk4_step):
     jitable(_fn)
-rk4_step, sines, erf_saturation = dynamics.rk4_step, disturbance.sines, saturation.erf_saturation
+rk4_step, sines, erf_saturation, thruster_step = (dynamics.rk4_step, disturbance.sines, saturation.erf_saturation,
+                                                  thrusters.thruster_step)
 
 
 def _parts(d) -> list[Sinusoids]:
@@ -50,14 +52,26 @@ def _disturbance(A, W, P, i, t):
     return d_u, d_v, d_r
 
 
+@kernel(inline=True)
+def _thrust(TH, F, i, c, phi, bounds):
+    """Channel ``c`` (0 surge, 1 yaw) of boat ``i``: one step of its thruster, then eq. (4)."""
+    p = TH[i, c]
+    F[i, c] = f = thruster_step(p[0], p[1], p[2], p[3], p[4], p[5], p[6], p[7], F[i, c], phi)
+    return erf_saturation(f, bounds[i, 2 * c + 1], bounds[i, 2 * c])
+
+
 @kernel
-def _advance(model, K, current, V, tau, A, W, P, X, k0, dt, steps):
-    """``steps`` RK4 steps of every boat from step ``k0``: row i of X is boat i's state."""
+def _advance(model, K, current, V, tau, A, W, P, X, k0, dt, steps, thrust, TH, F, phi, bounds):
+    """``steps`` RK4 steps of every boat from step ``k0``: row i of X is boat i's state. A boat
+    with thrusters (``thrust[i]``) steps them before each RK4 step (``Plant.step``)."""
     for i in range(X.shape[0]):
         x, y, psi, u, v, r = X[i]
         vx, vy = V[i, 0], V[i, 1]
         tau_u, tau_r = tau[i, 0], tau[i, 1]
         for j in range(steps):
+            if thrust[i]:
+                tau_u = tau[i, 0] = _thrust(TH, F, i, 0, phi[i, 0], bounds)
+                tau_r = tau[i, 1] = _thrust(TH, F, i, 1, phi[i, 1], bounds)
             t = 0.0 + (k0 + j) * dt  # Plant.step: t = t0 + k dt
             du0, dv0, dr0 = _disturbance(A, W, P, i, t)
             duh, dvh, drh = _disturbance(A, W, P, i, t + 0.5 * dt)
@@ -67,17 +81,11 @@ def _advance(model, K, current, V, tau, A, W, P, X, k0, dt, steps):
         X[i, 0], X[i, 1], X[i, 2], X[i, 3], X[i, 4], X[i, 5] = x, y, psi, u, v, r
 
 
-@kernel
-def _command(mask, phi, bounds, tau):
-    """Boats in ``mask`` hold the new command: tau = eq. (4) of phi (``Plant.set_command``)."""
-    for i in range(mask.shape[0]):
-        if mask[i]:
-            tau[i, 0] = erf_saturation(phi[i, 0], bounds[i, 1], bounds[i, 0])
-            tau[i, 1] = erf_saturation(phi[i, 1], bounds[i, 3], bounds[i, 2])
-
-
 class BatchPlant:
-    """``state`` = (x, y, psi, u, v, r) arrays; ``set_command(mask, phi_u, phi_r)``; ``advance(n)``."""
+    """Rows of every boat: ``X`` the state (x, y, psi, u, v, r), ``phi`` the held command, ``tau``
+    the applied force and moment, ``bounds`` (tau_minus_u, tau_plus_u, tau_minus_r, tau_plus_r);
+    ``thrust`` which boats have thrusters (``TH`` their constants, ``F`` their outputs);
+    ``advance(n)``. The engine sets ``phi`` and, for a boat without thrusters, ``tau``."""
 
     def __init__(self, scenarios: Sequence[Scenario]):
         plants = [build_plant(s) for s in scenarios]  # what a single run builds
@@ -89,7 +97,13 @@ class BatchPlant:
         self.current = np.array([p.model.has_current for p in plants], dtype=np.bool_)
         self.V = np.array([p.model.current_ned for p in plants]).reshape(n, 2)
         self.bounds = np.array([(*p.bounds_u, *p.bounds_r) for p in plants]).reshape(n, 4)
-        self.tau_minus_u, self.tau_plus_u, self.tau_minus_r, self.tau_plus_r = self.bounds.T
+        self.thrust = np.array([p.thrusters is not None for p in plants], dtype=np.bool_)
+        self.TH = np.zeros((n, 2, 8))
+        self.F = np.zeros((n, 2))
+        for i, p in enumerate(plants):
+            for c, th in enumerate(p.thrusters or ()):
+                self.TH[i, c] = th.constants
+                self.F[i, c] = th.f
         self.X = np.array([p.state for p in plants]).reshape(n, 6)
         parts = [_parts(p.disturbance) for p in plants]
         n_parts = max((len(q) for q in parts), default=0)
@@ -104,26 +118,8 @@ class BatchPlant:
         self.phi = np.zeros((n, 2))
         self.tau = np.array([p.tau for p in plants]).reshape(n, 2)
 
-    @property
-    def state(self) -> tuple[np.ndarray, ...]:
-        return tuple(self.X.T)
-
-    @property
-    def tau_u(self) -> np.ndarray:
-        return self.tau[:, 0]
-
-    @property
-    def tau_r(self) -> np.ndarray:
-        return self.tau[:, 1]
-
-    def set_command(self, mask: np.ndarray, phi_u: np.ndarray, phi_r: np.ndarray) -> None:
-        """Boats in ``mask`` hold the new command (``Plant.set_command``: tau = saturate(phi))."""
-        self.phi[mask, 0] = phi_u[mask]
-        self.phi[mask, 1] = phi_r[mask]
-        _command(mask, self.phi, self.bounds, self.tau)
-
     def advance(self, steps: int) -> None:
         _advance(self.model, self.K, self.current, self.V, self.tau, self.A, self.W, self.P, self.X, self.k,
-                 self.dt, steps)
+                 self.dt, steps, self.thrust, self.TH, self.F, self.phi, self.bounds)
         self.k += steps
         self.t = 0.0 + self.k * self.dt

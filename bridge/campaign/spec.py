@@ -30,7 +30,7 @@ that run i walks as i mod (grid size). Every run's scenario is validated as a sc
 is: a mistake names the campaign file, the key (and the run) and stops before anything runs.
 
 Each controller's runs take one of two paths (`paths`): the batch engine
-(bridge.campaign.engine, many boats at once) when no run has [sensors] or [thrusters]
+(bridge.campaign.engine, many boats at once) when no run has [sensors]
 (every controller variant has its batch form); otherwise the single-run core (bridge.campaign.single: the
 nodes of `msv-hil run --transport inprocess`, one run after another).
 """
