@@ -2,8 +2,10 @@
 10,000 boats, in one process and on two Dask worker processes, beside the single
 in-process run (`msv-hil run --transport inprocess`) measured in the same run; the
 memory a boat takes in the batch (tracemalloc's peak over a 1,000-boat batch); and the
-single-run core path a realistic campaign takes (cs2-hil with sensors, estimator and
-thrusters under `noise-aware-aw`, `bridge.campaign.single`), per process.
+batch engine on the boat with thrusters and ground-truth sensing (cs2-hil-truth under
+`paper-aw`, 1,000 boats in one process); and the single-run core path a realistic campaign
+takes (cs2-hil with sensors, estimator and thrusters under `noise-aware-aw`,
+`bridge.campaign.single`), per process.
 
     python -m bridge.benchmarks.campaign [--quick]
 """
@@ -89,7 +91,18 @@ def measure(quick: bool = False) -> dict:
     best = max(v["boat_steps_per_s"] for group in rates.values() for v in group.values())
     return {"single_inprocess_steps_per_s": single_rate, "single_duration_s": sc.duration, **rates,
             "best_boat_steps_per_s": best, "best_to_single": best / single_rate,
-            "memory_per_boat_bytes": memory_per_boat(), "realistic": realistic_rate(quick)}
+            "memory_per_boat_bytes": memory_per_boat(), "thrusters": thrusters_rate(quick),
+            "realistic": realistic_rate(quick)}
+
+
+def thrusters_rate(quick: bool = False, n: int = 1000) -> dict:
+    """Boat-steps/s of the batch engine on cs2-hil-truth (thrusters, its sea, ground truth)."""
+    sc = load("cs2-hil-truth")
+    sc = sc.with_duration(_samples(n, quick) * sc.sensor_period, settle_time=0.0)
+    simulate([sc, sc], "paper-aw")  # loaded
+    t0 = time.perf_counter()
+    simulate([sc] * n, "paper-aw")
+    return {"boats": n, "samples": sc.samples, "boat_steps_per_s": n * sc.samples / (time.perf_counter() - t0)}
 
 
 def realistic_rate(quick: bool = False) -> dict:
@@ -111,6 +124,10 @@ def report_lines(v: dict) -> list[str]:
         lines.append(f"| {int(n):,} | {one['boat_steps_per_s']:,.0f} | {two['boat_steps_per_s']:,.0f} |")
     lines += ["", f"Best: {v['best_boat_steps_per_s']:,.0f} boat-steps/s, {v['best_to_single']:.0f}x the single run; "
               f"memory per boat {v['memory_per_boat_bytes'] / 1024:.1f} KiB (tracemalloc peak over 1,000 boats)."]
+    if "thrusters" in v:
+        t = v["thrusters"]
+        lines += ["", f"The boat with thrusters and ground-truth sensing (cs2-hil-truth, `paper-aw`), batch engine, "
+                  f"{t['boats']:,} boats in one process: {t['boat_steps_per_s']:,.0f} boat-steps/s."]
     if "realistic" in v:
         r = v["realistic"]
         lines += ["", f"The realistic boat (cs2-hil: sensors, estimator, thrusters; `noise-aware-aw`) on the "

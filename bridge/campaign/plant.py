@@ -3,11 +3,11 @@
 `plant_sim.disturbance.sines`, `plant_sim.saturation.erf_saturation`, plain Python) are
 compiled into one loop over boats (`autopilot.jit.jitable`).
 
-Each boat keeps its own model constants, current, bounds, initial state and disturbance; all
-share the step ``dt``, the model and the time grid. A boat's disturbance is laid out as its
-parts (sinusoids, random multisine) of components padded to one length: a padded component
-has amplitude 0 and adds exactly 0, so each boat's d(t) is the sum its single plant forms,
-in the same order, and its trajectory equals its single plant's bit for bit.
+Each boat keeps its own model constants, current, bounds, initial state, disturbance and
+thrusters; all share the step ``dt``, the model and the time grid. A boat's disturbance is
+laid out as its parts (sinusoids, random multisine), each with its own number of components
+per channel, so each boat's d(t) is the sum its single plant forms, in the same order, and
+its trajectory equals its single plant's bit for bit.
 """
 from __future__ import annotations
 
@@ -42,13 +42,17 @@ def _parts(d) -> list[Sinusoids]:
 
 
 @kernel(inline=True)
-def _disturbance(A, W, P, i, t):
-    """(d_u, d_v, d_r) of boat ``i`` at ``t``: its parts' sums added in order (``Sum``)."""
+def _disturbance(A, W, P, NC, i, t):
+    """(d_u, d_v, d_r) of boat ``i`` at ``t``: its parts' sums added in order (``Sum``), each of
+    the part's ``NC`` components on that channel."""
     d_u = d_v = d_r = 0.0
     for part in range(A.shape[0]):
-        d_u += sines(A[part, 0, i], W[part, 0, i], P[part, 0, i], t)
-        d_v += sines(A[part, 1, i], W[part, 1, i], P[part, 1, i], t)
-        d_r += sines(A[part, 2, i], W[part, 2, i], P[part, 2, i], t)
+        n = NC[part, 0, i]
+        d_u += sines(A[part, 0, i, :n], W[part, 0, i, :n], P[part, 0, i, :n], t)
+        n = NC[part, 1, i]
+        d_v += sines(A[part, 1, i, :n], W[part, 1, i, :n], P[part, 1, i, :n], t)
+        n = NC[part, 2, i]
+        d_r += sines(A[part, 2, i, :n], W[part, 2, i, :n], P[part, 2, i, :n], t)
     return d_u, d_v, d_r
 
 
@@ -61,7 +65,7 @@ def _thrust(TH, F, i, c, phi, bounds):
 
 
 @kernel
-def _advance(model, K, current, V, tau, A, W, P, X, k0, dt, steps, thrust, TH, F, phi, bounds):
+def _advance(model, K, current, V, tau, A, W, P, NC, X, k0, dt, steps, thrust, TH, F, phi, bounds):
     """``steps`` RK4 steps of every boat from step ``k0``: row i of X is boat i's state. A boat
     with thrusters (``thrust[i]``) steps them before each RK4 step (``Plant.step``)."""
     for i in range(X.shape[0]):
@@ -73,9 +77,9 @@ def _advance(model, K, current, V, tau, A, W, P, X, k0, dt, steps, thrust, TH, F
                 tau_u = tau[i, 0] = _thrust(TH, F, i, 0, phi[i, 0], bounds)
                 tau_r = tau[i, 1] = _thrust(TH, F, i, 1, phi[i, 1], bounds)
             t = 0.0 + (k0 + j) * dt  # Plant.step: t = t0 + k dt
-            du0, dv0, dr0 = _disturbance(A, W, P, i, t)
-            duh, dvh, drh = _disturbance(A, W, P, i, t + 0.5 * dt)
-            du1, dv1, dr1 = _disturbance(A, W, P, i, t + dt)
+            du0, dv0, dr0 = _disturbance(A, W, P, NC, i, t)
+            duh, dvh, drh = _disturbance(A, W, P, NC, i, t + 0.5 * dt)
+            du1, dv1, dr1 = _disturbance(A, W, P, NC, i, t + dt)
             x, y, psi, u, v, r = rk4_step(model, K[i], current[i], vx, vy, x, y, psi, u, v, r, tau_u, tau_r,
                                           du0, dv0, dr0, duh, dvh, drh, du1, dv1, dr1, dt)
         X[i, 0], X[i, 1], X[i, 2], X[i, 3], X[i, 4], X[i, 5] = x, y, psi, u, v, r
@@ -109,9 +113,11 @@ class BatchPlant:
         n_parts = max((len(q) for q in parts), default=0)
         n_comp = max((len(ch[0]) for q in parts for part in q for ch in part.channels), default=0)
         self.A, self.W, self.P = (np.zeros((n_parts, 3, n, n_comp)) for _ in range(3))
+        self.NC = np.zeros((n_parts, 3, n), dtype=np.int64)
         for i, q in enumerate(parts):
             for j, part in enumerate(q):
                 for c, (a, w, p) in enumerate(part.channels):
+                    self.NC[j, c, i] = len(a)
                     self.A[j, c, i, :len(a)], self.W[j, c, i, :len(a)], self.P[j, c, i, :len(a)] = a, w, p
         self.k = 0
         self.t = 0.0
@@ -119,7 +125,7 @@ class BatchPlant:
         self.tau = np.array([p.tau for p in plants]).reshape(n, 2)
 
     def advance(self, steps: int) -> None:
-        _advance(self.model, self.K, self.current, self.V, self.tau, self.A, self.W, self.P, self.X, self.k,
+        _advance(self.model, self.K, self.current, self.V, self.tau, self.A, self.W, self.P, self.NC, self.X, self.k,
                  self.dt, steps, self.thrust, self.TH, self.F, self.phi, self.bounds)
         self.k += steps
         self.t = 0.0 + self.k * self.dt
