@@ -58,6 +58,9 @@ def grid3(a0, a1, a2, i0, i1, i2, x0, x1, x2, out, scratch):
             out[j0 * n12 + j] = p * scratch[g12 + j]
 
 
+_GRIDS: dict = {}  # RBFNetwork.grid's networks by their arguments
+
+
 class RBFNetwork:
     """Gaussian RBF vector S(xi), eq. (3)."""
 
@@ -97,7 +100,22 @@ class RBFNetwork:
     def grid(cls, ranges: Sequence[tuple[float, float]], nodes_per_dim: int | Sequence[int],
              spread: float | Sequence[float]) -> "RBFNetwork":
         """Centres on a regular grid: ``nodes_per_dim[d]`` nodes evenly over ``ranges[d] = (lo, hi)``
-        (one node sits at the middle of the range); ``spread`` absolute, scalar or per dimension."""
+        (one node sits at the middle of the range); ``spread`` absolute, scalar or per dimension.
+        A grid built before is copied (a campaign builds thousands of equal ones)."""
+        key = (cls, tuple((float(lo), float(hi)) for lo, hi in ranges),
+               nodes_per_dim if isinstance(nodes_per_dim, int) else tuple(int(n) for n in nodes_per_dim),
+               float(spread) if isinstance(spread, (int, float)) else tuple(float(x) for x in spread))
+        built = _GRIDS.get(key)
+        if built is None:
+            built = _GRIDS[key] = cls._grid(ranges, nodes_per_dim, spread)
+        net = object.__new__(cls)
+        for name in RBFNetwork.__slots__:
+            setattr(net, name, getattr(built, name))
+        net._scratch = np.empty_like(built._scratch)  # its own: the arrays are only read
+        return net
+
+    @classmethod
+    def _grid(cls, ranges, nodes_per_dim, spread) -> "RBFNetwork":
         ranges = [(float(lo), float(hi)) for lo, hi in ranges]
         if isinstance(nodes_per_dim, int):
             counts = [nodes_per_dim] * len(ranges)
