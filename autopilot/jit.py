@@ -19,8 +19,9 @@ that call it, and Python calls it as it is.
 
 numba's cache checks only the source file of the kernel it loads; a kernel compiled with a
 kernel or a jitable function of another file would outlive an edit of that file. So the
-cache of every kernel here is stamped with the contents of all their files together (one
-edit recompiles them all, once).
+cache of every kernel here is stamped with the contents of all the files whose code a kernel
+may hold together (every module of the two cores, and the bridge's kernel modules): one edit
+recompiles them all, once.
 """
 from __future__ import annotations
 
@@ -71,11 +72,13 @@ def _start_numba():
 
 
 _MARKS = (b"@kernel", b"jitable(")
+_CORES = ("autopilot", "plant_sim")  # their plain functions may be compiled into kernels (jitable)
 
 
 def _kernel_files() -> dict[str, bytes]:
-    """Every source file of the project that defines a kernel or a jitable function, with its
-    contents: found by reading the packages, so the set does not depend on what is imported."""
+    """The source files whose code a kernel may hold, with their contents: every module of the
+    pure cores, and the other modules of the project that define kernels or jitable functions.
+    Found by reading the packages, so the set does not depend on what is imported."""
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     out = {}
     for package in ("autopilot", "plant_sim", "bridge"):
@@ -85,9 +88,16 @@ def _kernel_files() -> dict[str, bytes]:
                     path = os.path.join(folder, name)
                     with open(path, "rb") as f:
                         text = f.read()
-                    if any(m in text for m in _MARKS):
+                    if package in _CORES or any(m in text for m in _MARKS):
                         out[path] = text
     return out
+
+
+def _stamp(files: dict[str, bytes]) -> str:
+    digest = hashlib.sha256()
+    for path in sorted(files):
+        digest.update(path.encode() + b"\0" + files[path] + b"\0")
+    return digest.hexdigest()
 
 
 def _stamp_every_kernel_file(numba) -> None:
@@ -95,10 +105,7 @@ def _stamp_every_kernel_file(numba) -> None:
     from numba.core import caching
 
     files = _kernel_files()
-    digest = hashlib.sha256()
-    for path in sorted(files):
-        digest.update(path.encode() + b"\0" + files[path])
-    stamp = digest.hexdigest()
+    stamp = _stamp(files)
 
     class KernelFiles(caching.InTreeCacheLocator):
         @classmethod

@@ -85,6 +85,7 @@ def memory_per_boat(n: int = 1000) -> float:
 
 def measure(quick: bool = False) -> dict:
     sc = load("paper").with_duration(20.0 if quick else 60.0)
+    inprocess.run(sc.with_duration(1.0, settle_time=0.5), "paper")  # kernels loaded, as for the batch
     single = inprocess.run(sc, "paper")
     single_rate = sc.samples / single.wall_time_s
     rates = batch_rates(quick)
