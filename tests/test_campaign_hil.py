@@ -167,6 +167,18 @@ def test_the_packaged_realistic_campaign_is_the_issues(tmp_path):
     assert {d["reference"]["kind"] for d in camp.draws} == {"circle", "sinusoid", "figure_eight"}
 
 
+def test_the_packaged_thrusters_campaign_is_the_realistic_one_without_sensing():
+    """bridge/campaigns/thrusters.toml: realistic.toml's draws less the receiver, on cs2-hil-truth,
+    every run on the batch engine."""
+    camp = spec.load(CAMPAIGNS / "thrusters.toml")
+    realistic = load_toml(CAMPAIGNS / "realistic.toml")
+    assert camp.base["scenario"]["name"] == "cs2-hil-truth" and camp.scenario(0).duration == 200.0
+    assert set(camp.paths.values()) == {"batch"} and camp.runs * len(camp.controllers) == 3000
+    assert list(camp.controllers) == realistic["campaign"]["controllers"]
+    assert set(camp.vary) == set(realistic["vary"]) - {"sensors.gnss.grade", "sensors.seed"}
+    assert all(camp.scenario(i).thrusters is not None and not camp.scenario(i).sensing for i in range(3))
+
+
 def test_categories_are_told_from_numbers_and_the_deciding_one_splits_the_page(tmp_path):
     import numpy as np
     from bridge.campaign import report
