@@ -165,7 +165,7 @@ uniform = [0.5, 2.0]
 """
 
 
-@pytest.mark.parametrize("variant", ["paper", "paper-aw", "noise-aware-aw"])
+@pytest.mark.parametrize("variant", VARIANTS)
 def test_batch_equals_single_runs_with_thrusters(tmp_path, variant):
     """The boat's thrusters (lag, rate limit, deadband, quantisation, stepped with the plant) in
     the batch engine: each boat flies its single run's trajectory."""
