@@ -13,6 +13,7 @@ batch keeps stepping it and its metrics mean only "lost".
 """
 from __future__ import annotations
 
+import gc
 import math
 import time
 from typing import Callable, Sequence
@@ -165,9 +166,15 @@ def _simulate(scenarios: Sequence[Scenario], variant: str, progress: Callable[[f
     sc0 = scenarios[0]
     n = len(scenarios)
     t0 = time.perf_counter()
-    plant = BatchPlant(scenarios)
-    ap = BatchAutopilot(scenarios, variant)
-    ref = BatchReference([s.reference for s in scenarios])
+    collecting = gc.isenabled()
+    gc.disable()  # thousands of small objects built and dropped: the collector's passes cost a third
+    try:
+        plant = BatchPlant(scenarios)
+        ap = BatchAutopilot(scenarios, variant)
+        ref = BatchReference([s.reference for s in scenarios])
+    finally:
+        if collecting:
+            gc.enable()
     scale = np.array([(phi_scale(s.bounds_u), phi_scale(s.bounds_r)) for s in scenarios]).reshape(n, 2)
     samples, every, settle = sc0.samples, sc0.sensor_every, sc0.settle_time - 1e-9
     limits = np.array(TELEMETRY_LIMITS)
