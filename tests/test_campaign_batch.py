@@ -10,6 +10,8 @@ the sums of the RMS and mean metrics are added in another order (at most 2.7e-15
 from __future__ import annotations
 
 import math
+import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -133,46 +135,23 @@ def test_batch_references_equal_the_core(rng=np.random.default_rng(5)):
             assert tuple(float(g[i]) for g in got) == want
 
 
-THRUSTERS = """
-[campaign]
-name = "thrusters"
-scenario = "cs2-hil-truth"
-controllers = ["paper"]
-runs = 3
-seed = 4
-
-[set]
-"scenario.duration" = 8.0
-"scenario.settle_time" = 3.0
-"thrusters.surge.deadband" = 0.02
-"thrusters.yaw.resolution" = 0.01
-
-[vary."thrusters.surge.time_constant"]
-uniform = [0.5, 1.5]
-relative = true
-also = ["thrusters.surge.time_constant_reverse"]
-
-[vary."thrusters.yaw.rate"]
-log_uniform = [0.5, 2.0]
-relative = true
-also = ["thrusters.yaw.rate_reverse"]
-
-[vary."disturbance.scale"]
-uniform = [0.0, 2.0]
-
-[vary."autopilot.actuators.time_scale"]
-uniform = [0.5, 2.0]
-"""
+def _thrusters_campaign(tmp_path):
+    """bridge/campaigns/thrusters.toml cut to 3 draws of 8 s (thruster lag, rates, the autopilot's
+    model, mass, sea and path drawn as the packaged file draws them)."""
+    text = (Path(spec.__file__).resolve().parent.parent / "campaigns" / "thrusters.toml").read_text()
+    text = re.sub(r"^runs = .*$", "runs = 3", text, flags=re.M)
+    text += '\n[set]\n"scenario.duration" = 8.0\n"scenario.settle_time" = 3.0\n'
+    path = tmp_path / "thrusters.toml"
+    path.write_text(text)
+    return spec.load(path)
 
 
 @pytest.mark.parametrize("variant", VARIANTS)
 def test_batch_equals_single_runs_with_thrusters(tmp_path, variant):
     """The boat's thrusters (lag, rate limit, deadband, quantisation, stepped with the plant) in
     the batch engine: each boat flies its single run's trajectory."""
-    path = tmp_path / "thrusters.toml"
-    path.write_text(THRUSTERS)
-    camp = spec.load(path)
-    assert camp.paths == {"paper": "batch"}
+    camp = _thrusters_campaign(tmp_path)
+    assert set(camp.paths.values()) == {"batch"}
     scs = [camp.scenario(i) for i in range(camp.runs)]
     assert all(s.thrusters is not None and not s.sensing for s in scs)
     assert len({s.thrusters for s in scs}) == camp.runs
