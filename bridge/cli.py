@@ -18,7 +18,8 @@ from __future__ import annotations
 import os
 import sys
 
-if __name__ == "__main__" or os.path.basename(sys.argv[0]) == "msv-hil":  # run as the command
+AS_COMMAND = __name__ == "__main__" or os.path.basename(sys.argv[0]) == "msv-hil"
+if AS_COMMAND:  # run as the command
     from bridge.stopping import quiet_start_up
     quiet_start_up("msv-hil")  # the imports below take a second: Ctrl-C in it gives one line
 
@@ -38,7 +39,7 @@ from bridge.launch import MAX_VESSELS, LaunchError, instance_ids
 from bridge.link.transport import LOOPBACK
 from bridge.progress import Progress
 from bridge.results import RunResult, cell, write_csv, write_metrics
-from bridge.stopping import interrupt_on_signals, restore
+from bridge.stopping import interrupt_on_signals, leaving, restore
 from bridge.telemetry.session import DEFAULT_PREFIX, concrete_key, config
 
 COMPARISON = "no-sat-comp"
@@ -454,6 +455,11 @@ def parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    status = command(argv)
+    return leaving(status) if AS_COMMAND else status  # the process ends now (not a caller's, as in the tests)
+
+
+def command(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     handlers = interrupt_on_signals() if threading.current_thread() is threading.main_thread() else {}
     try:

@@ -24,6 +24,7 @@ memory.
 from __future__ import annotations
 
 import ctypes
+import gc
 import os
 import resource
 import signal
@@ -141,12 +142,23 @@ def peak_rss_kib() -> int:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss  # no procfs: the best there is
 
 
+def leaving(status: int) -> int:
+    """A program's last step, its work done and written: `status`, once every object is in the
+    collector's permanent generation (gc.freeze), so that the interpreter's collections at exit
+    do not walk them. In a process that has loaded numba's kernels (an autopilot; a launcher
+    that computed its metrics) they took 0.5-1.5 s of every exit, which whatever stops the
+    process waits out. Objects are still freed by their reference counts, files flushed and
+    closed, atexit handlers run; only cyclic garbage is left to the end of the process."""
+    gc.freeze()
+    return status
+
+
 def saved(program: str, what: str, write: Callable[[], None], status: int) -> int:
-    """Write a process's records on its way out: its `status`, or 1 where it was 0 and the
-    write failed (one line on stderr, `PROGRAM: cannot write WHAT: reason`)."""
+    """Write a process's records on its way out (its last step: `leaving`): its `status`, or
+    1 where it was 0 and the write failed (one line on stderr, `PROGRAM: cannot write WHAT: reason`)."""
     try:
         write()
     except OSError as exc:
         print(f"{program}: cannot write {what}: {exc.strerror or exc}", file=sys.stderr)
-        return status or 1
-    return status
+        return leaving(status or 1)
+    return leaving(status)
