@@ -33,42 +33,100 @@ def test_readme_gives_exactly_two_setup_commands():
 
 
 CHEAP = [p for p in sorted((ROOT / "docs").glob("*.md")) if _shell_blocks(p)]
+AT_ONCE = 3  # runs of the docs' commands at a time: a real-time run mostly waits on its clock
+
+
+def _cheap_args(cmd: str, out: Path) -> list[str] | None:
+    """The `msv-hil` arguments a command of a ```sh block runs as (with --duration and
+    --settle-time shortened to 3 s and 1 s, a `run` without its comparison run unless the page
+    asks for one: the README's main job flies that; --out in `out`); None: left to the reader."""
+    if not cmd.startswith("msv-hil ") or " bench" in cmd:
+        return None
+    args = shlex.split(cmd)[1:]
+    if "--out" in args:
+        args[args.index("--out") + 1] = str(out)
+    for option, short in (("--duration", "3"), ("--settle-time", "1")):  # a shortened run still settles
+        if args[0] in ("run", "compare"):
+            if option in args:
+                i = args.index(option) + 1
+                args[i] = str(min(float(args[i]), float(short)))
+            else:
+                args += [option, short]
+    if args[0] == "run" and "--compare" not in args:
+        args += ["--compare", "none"]
+    if args[0] in ("run", "compare") and "inprocess" not in args and "--gcs" not in args:
+        args += ["--no-gcs"]  # no test vessel in a ground station the developer has open
+    return args
+
+
+def _what_runs(args: list[str]) -> dict:
+    """What msv-hil makes of `args`, but where it writes: two commands equal in this run the same."""
+    from bridge.cli import parser
+    return {k: v for k, v in vars(parser().parse_args(args)).items() if k != "out"}
+
+
+def _readme_main_job() -> list[str]:
+    main_job = _shell_blocks(ROOT / "README.md")[0].split("&&", 1)[1].strip()
+    return shlex.split(main_job)
+
+
+def _msv_hil(args: list[str], cwd: Path) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "bridge.cli", *args], cwd=cwd, capture_output=True, text=True,
+                          timeout=600)
+
+
+@pytest.fixture(scope="module")
+def doc_runs(tmp_path_factory):
+    """The README's main job as written and every docs page's `msv-hil` commands, AT_ONCE at a
+    time (the main job first, the longest): {"readme": (its directory, its result), page name:
+    [(command, result), ...]}. A page's command that runs what the README's main job runs
+    (equal arguments, --out aside) is that run, un-shortened; two commands that run the same
+    are one run."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    readme_dir = tmp_path_factory.mktemp("readme")
+    readme = _readme_main_job()
+    assert readme[0] == "msv-hil"
+    jobs = {"readme": (readme[1:], readme_dir)}  # what runs, keyed by what it runs as
+    pages: dict[str, list[tuple[str, str]]] = {}
+    keys: dict[str, str] = {}
+    for page in CHEAP:
+        for cmd in _shell_blocks(page):
+            work = tmp_path_factory.mktemp("doc")
+            args = _cheap_args(cmd, work / "out")
+            if args is None:
+                continue
+            as_written = shlex.split(cmd)[1:]
+            if as_written[0] == "run" and _what_runs(as_written) == _what_runs(readme[1:]):
+                name = "readme"  # the main job, as written
+            else:
+                same = repr(_what_runs(args)) if args[0] in ("run", "compare") else repr(args)
+                name = keys.setdefault(same, f"{page.name}: {cmd}")
+            if name not in jobs:
+                jobs[name] = (args, work)
+            pages.setdefault(page.name, []).append((cmd, name))
+    with ThreadPoolExecutor(AT_ONCE) as pool:  # each run stopped by subprocess.run's timeout at worst
+        done = {name: pool.submit(_msv_hil, args, cwd) for name, (args, cwd) in jobs.items()}
+        results = {name: f.result() for name, f in done.items()}
+    return {"readme": (readme_dir, results["readme"]),
+            **{page: [(cmd, results[name]) for cmd, name in runs] for page, runs in pages.items()}}
 
 
 @pytest.mark.parametrize("page", CHEAP, ids=[p.name for p in CHEAP])
-def test_cheap_doc_commands_run(page, tmp_path):
+def test_cheap_doc_commands_run(page, doc_runs):
     """Every `msv-hil` command in a ```sh block of docs/ runs as written (with --duration
     and --settle-time shortened to 3 s and 1 s, a `run` without its comparison run unless the
-    page asks for one: the README's main job flies that; --out in a temporary directory);
-    other commands are left to the reader."""
-    for cmd in _shell_blocks(page):
-        if not cmd.startswith("msv-hil ") or " bench" in cmd:
-            continue
-        args = shlex.split(cmd)[1:]
-        if "--out" in args:
-            args[args.index("--out") + 1] = str(tmp_path / "out")
-        for option, short in (("--duration", "3"), ("--settle-time", "1")):  # a shortened run still settles
-            if args[0] in ("run", "compare"):
-                if option in args:
-                    i = args.index(option) + 1
-                    args[i] = str(min(float(args[i]), float(short)))
-                else:
-                    args += [option, short]
-        if args[0] == "run" and "--compare" not in args:
-            args += ["--compare", "none"]
-        if args[0] in ("run", "compare") and "inprocess" not in args and "--gcs" not in args:
-            args += ["--no-gcs"]  # no test vessel in a ground station the developer has open
-        r = subprocess.run([sys.executable, "-m", "bridge.cli", *args], capture_output=True, text=True, timeout=300)
+    page asks for one: the README's main job flies that; --out in a temporary directory;
+    one that runs what the main job runs is the main job's run); other commands are left to
+    the reader."""
+    for cmd, r in doc_runs.get(page.name, []):
         assert r.returncode == 0, f"{page.name}: {cmd}\n{r.stderr[-2000:]}"
 
 
-def test_readme_main_job_runs_as_written(tmp_path):
+def test_readme_main_job_runs_as_written(doc_runs):
     """The README's main job (its msv-hil part; the install is what CI just did), in a fresh directory."""
-    main_job = _shell_blocks(ROOT / "README.md")[0].split("&&", 1)[1].strip()
-    args = shlex.split(main_job)
-    assert args[0] == "msv-hil"
-    r = subprocess.run([sys.executable, "-m", "bridge.cli", *args[1:]], cwd=tmp_path, capture_output=True,
-                       text=True, timeout=600)
+    args = _readme_main_job()
+    tmp_path, r = doc_runs["readme"]
     assert r.returncode == 0, r.stderr[-2000:]
     out = tmp_path / args[args.index("--out") + 1]
     for name in ("metrics.json", "timeseries.csv", "hil.tlog"):
