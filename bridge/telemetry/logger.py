@@ -39,7 +39,7 @@ from mcap.writer import CompressionType, Writer
 
 from bridge import scenario as scenarios
 from bridge.config import ConfigError
-from bridge.stopping import die_with_launcher, event_on_signals, peak_rss_kib
+from bridge.stopping import die_with_launcher, event_on_signals, leaving, peak_rss_kib
 from bridge.telemetry.scene import FORCE_SCHEMA, SampleClock, Scene
 from bridge.telemetry.schemas import encoded, schema_for_key
 from bridge.telemetry.session import add_options, open_session, prefix_keys
@@ -391,4 +391,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(leaving(main()))

@@ -34,7 +34,7 @@ import zenoh
 
 from bridge.config import ConfigError
 from bridge.link.transport import bind_udp
-from bridge.stopping import die_with_launcher, event_on_signals, peak_rss_kib
+from bridge.stopping import die_with_launcher, event_on_signals, leaving, peak_rss_kib
 from bridge.link.wire import Codec, load_signing_key, telemetry_sample, wall_clock
 from bridge.telemetry.session import (DEFAULT_PREFIX, add_options, concrete_key, listen_endpoints,
                                        open_session, prefix_keys, session_config)
@@ -326,4 +326,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(leaving(main()))
