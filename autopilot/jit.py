@@ -15,6 +15,8 @@ dispatchers, so that kernels calling kernels compile as one program.
 """
 from __future__ import annotations
 
+import gc
+
 _KERNELS: list["Kernel"] = []
 
 
@@ -66,6 +68,11 @@ def _compile_all() -> None:
         for name, value in list(names.items()):
             if isinstance(value, Kernel):
                 names[name] = value.compiled
+    # numba's objects (typing contexts, dispatchers, loaded libraries: hundreds of thousands) live
+    # as long as the process: out of the collector's way (gc.freeze), so that neither a full
+    # collection during a run nor the interpreter's collections at exit walk them (those took
+    # 0.5-1.5 s of every exit of a process that had loaded the kernels)
+    gc.freeze()
 
 
 def kernel(fn=None, *, signature: str | None = None):
