@@ -8,6 +8,7 @@ import pytest
 from hypothesis import settings
 
 from bridge.telemetry.session import CONFIG_ENV
+from tests.runs import MsvHilRuns
 
 os.environ.pop(CONFIG_ENV, None)
 
@@ -31,3 +32,10 @@ def compiled_kernels():
     short = sc.with_duration(0.1, settle_time=0.05)
     for variant in ("paper", "los-pid"):  # the batch engine's two loops
         simulate([short, short], variant)
+
+
+@pytest.fixture(scope="session")
+def msv_hil_runs(tmp_path_factory):
+    """Completed msv-hil runs, one per meaning of its arguments, for tests that only read them
+    (tests/runs.py): a docs page's command and a test that runs the same share the run."""
+    return MsvHilRuns(tmp_path_factory)

@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 
 from bridge.scenario import markdown
+from tests.runs import what_runs
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -36,15 +37,17 @@ CHEAP = [p for p in sorted((ROOT / "docs").glob("*.md")) if _shell_blocks(p)]
 AT_ONCE = 3  # runs of the docs' commands at a time: a real-time run mostly waits on its clock
 
 
-def _cheap_args(cmd: str, out: Path) -> list[str] | None:
+def _cheap_args(cmd: str) -> list[str] | None:
     """The `msv-hil` arguments a command of a ```sh block runs as (with --duration and
     --settle-time shortened to 3 s and 1 s, a `run` without its comparison run unless the page
-    asks for one: the README's main job flies that; --out in `out`); None: left to the reader."""
+    asks for one: the README's main job flies that; no --out: tests/runs.py gives a fresh one);
+    None: left to the reader."""
     if not cmd.startswith("msv-hil ") or " bench" in cmd:
         return None
     args = shlex.split(cmd)[1:]
     if "--out" in args:
-        args[args.index("--out") + 1] = str(out)
+        i = args.index("--out")
+        del args[i:i + 2]
     for option, short in (("--duration", "3"), ("--settle-time", "1")):  # a shortened run still settles
         if args[0] in ("run", "compare"):
             if option in args:
@@ -59,57 +62,42 @@ def _cheap_args(cmd: str, out: Path) -> list[str] | None:
     return args
 
 
-def _what_runs(args: list[str]) -> dict:
-    """What msv-hil makes of `args`, but where it writes: two commands equal in this run the same."""
-    from bridge.cli import parser
-    return {k: v for k, v in vars(parser().parse_args(args)).items() if k != "out"}
-
-
 def _readme_main_job() -> list[str]:
     main_job = _shell_blocks(ROOT / "README.md")[0].split("&&", 1)[1].strip()
     return shlex.split(main_job)
 
 
-def _msv_hil(args: list[str], cwd: Path) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "bridge.cli", *args], cwd=cwd, capture_output=True, text=True,
-                          timeout=600)
-
-
 @pytest.fixture(scope="module")
-def doc_runs(tmp_path_factory):
+def doc_runs(tmp_path_factory, msv_hil_runs):
     """The README's main job as written and every docs page's `msv-hil` commands, AT_ONCE at a
     time (the main job first, the longest): {"readme": (its directory, its result), page name:
     [(command, result), ...]}. A page's command that runs what the README's main job runs
-    (equal arguments, --out aside) is that run, un-shortened; two commands that run the same
-    are one run."""
+    (equal arguments, --out aside) is that run, un-shortened; the others are the session's
+    runs (`msv_hil_runs`): two commands that run the same, or a command and a test, are one run."""
     from concurrent.futures import ThreadPoolExecutor
 
     readme_dir = tmp_path_factory.mktemp("readme")
     readme = _readme_main_job()
     assert readme[0] == "msv-hil"
-    jobs = {"readme": (readme[1:], readme_dir)}  # what runs, keyed by what it runs as
-    pages: dict[str, list[tuple[str, str]]] = {}
-    keys: dict[str, str] = {}
-    for page in CHEAP:
-        for cmd in _shell_blocks(page):
-            work = tmp_path_factory.mktemp("doc")
-            args = _cheap_args(cmd, work / "out")
-            if args is None:
-                continue
-            as_written = shlex.split(cmd)[1:]
-            if as_written[0] == "run" and _what_runs(as_written) == _what_runs(readme[1:]):
-                name = "readme"  # the main job, as written
-            else:
-                same = repr(_what_runs(args)) if args[0] in ("run", "compare") else repr(args)
-                name = keys.setdefault(same, f"{page.name}: {cmd}")
-            if name not in jobs:
-                jobs[name] = (args, work)
-            pages.setdefault(page.name, []).append((cmd, name))
     with ThreadPoolExecutor(AT_ONCE) as pool:  # each run stopped by subprocess.run's timeout at worst
-        done = {name: pool.submit(_msv_hil, args, cwd) for name, (args, cwd) in jobs.items()}
-        results = {name: f.result() for name, f in done.items()}
-    return {"readme": (readme_dir, results["readme"]),
-            **{page: [(cmd, results[name]) for cmd, name in runs] for page, runs in pages.items()}}
+        main_job = pool.submit(subprocess.run, [sys.executable, "-m", "bridge.cli", *readme[1:]], cwd=readme_dir,
+                               capture_output=True, text=True, timeout=600)
+        pages: dict[str, list] = {}
+        for page in CHEAP:
+            for cmd in _shell_blocks(page):
+                args = _cheap_args(cmd)
+                if args is None:
+                    continue
+                as_written = shlex.split(cmd)[1:]
+                if as_written[0] == "run" and what_runs(as_written) == what_runs(readme[1:]):
+                    pages.setdefault(page.name, []).append((cmd, main_job))  # the main job, as written
+                else:
+                    pages.setdefault(page.name, []).append((cmd, pool.submit(msv_hil_runs.run, args)))
+        readme_result = main_job.result()
+        done = {page: [(cmd, f.result()) for cmd, f in runs] for page, runs in pages.items()}
+    return {"readme": (readme_dir, readme_result),
+            **{page: [(cmd, r if isinstance(r, subprocess.CompletedProcess) else r[0]) for cmd, r in runs]
+               for page, runs in done.items()}}
 
 
 @pytest.mark.parametrize("page", CHEAP, ids=[p.name for p in CHEAP])

@@ -230,16 +230,16 @@ def test_stalled_subscriber_does_not_slow_the_lockstep_loop():
 
 
 # -- three vessels ----------------------------------------------------------------------------
-def test_three_vessels_run_at_once_and_the_logger_separates_them_by_key(tmp_path):
-    out = tmp_path / "fleet"
-    r = subprocess.run([sys.executable, "-m", "bridge.cli", "run", "paper", "--no-gcs", "--vessels", "3",
-                        "--duration", "5", "--settle-time", "1", "--compare", "none", "--out", str(out)], capture_output=True, text=True, timeout=300)
+def test_three_vessels_run_at_once_and_the_logger_separates_them_by_key(msv_hil_runs):
+    # the run of docs/telemetry.md's fleet command as tests/test_docs.py shortens it: one run for both
+    r, out = msv_hil_runs.run(["run", "paper", "--no-gcs", "--vessels", "3", "--duration", "3", "--settle-time", "1",
+                               "--compare", "none"], timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
     assert str(out / "telemetry") in r.stdout
     summary = json.loads((out / "telemetry" / "telemetry-summary.json").read_text())
     for sysid in (1, 2, 3):
         k = summary["keys"][f"msv/{sysid}/state"]
-        assert (k["samples"], k["gaps"], k["missing"]) == (500, 0, 0)
+        assert (k["samples"], k["gaps"], k["missing"]) == (300, 0, 0)
         assert (out / ("" if sysid == 1 else f"vessel-{sysid}") / "records" / "plant.json").exists()
     records = read_jsonl(out / "telemetry" / "telemetry.jsonl")
     vessels = [r for r in records if r["key"].startswith("msv/")]
