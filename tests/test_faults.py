@@ -13,7 +13,7 @@ import sys
 import numpy as np
 import pytest
 
-from bridge import degradation, inprocess, launch
+from bridge import cli, degradation, inprocess, launch
 from bridge.link.faultproxy import Direction, Faults
 from bridge.scenario import load
 
@@ -119,11 +119,11 @@ def test_msv_hil_run_takes_fault_options_and_reports_them(tmp_path):
 
 
 @pytest.mark.parametrize("option", [["--loss", "1.5"], ["--burst", "0.5"], ["--delay-ms", "-1"]])
-def test_bad_fault_option_exits_2(tmp_path, option):
-    r = subprocess.run([sys.executable, "-m", "bridge.cli", "run", "paper", "--no-gcs", "--clock", "realtime", *option,
-                        "--out", str(tmp_path)], capture_output=True, text=True, timeout=60)
-    assert r.returncode == 2
-    assert option[0].lstrip("-").replace("-", "_").split("_")[0] in r.stderr
+def test_bad_fault_option_exits_2(tmp_path, capsys, option):
+    # in process (msv-hil's main, as tests/test_bad_input.py calls it): refused before anything starts
+    assert cli.main(["run", "paper", "--no-gcs", "--clock", "realtime", *option, "--out", str(tmp_path / "out")]) == 2
+    assert option[0].lstrip("-").replace("-", "_").split("_")[0] in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
 
 
 @pytest.mark.soak

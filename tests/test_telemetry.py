@@ -27,7 +27,7 @@ from bridge.telemetry.session import config, loopback
 from tests.procs import Procs
 
 ROOT = Path(__file__).resolve().parent.parent
-REALTIME_S = 8.0  # the default suite's real-time run; the soak test runs the 60 s
+REALTIME_S = 4.0  # the default suite's real-time run (400 samples: the checks are per sample); the soak test runs the 60 s
 
 
 # -- helpers: start the processes, each waited for on a line it prints --------------------
