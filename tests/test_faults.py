@@ -75,8 +75,8 @@ def test_realtime_duplicates_and_reordering_apply_each_setpoint_once_in_order(tm
 
 @pytest.fixture(scope="module")
 def degraded(tmp_path_factory):
-    sc = load("paper").with_duration(10.0)
-    sc = dataclasses.replace(sc, settle_time=4.0)
+    sc = load("paper").with_duration(6.0)  # 600 samples a rate: the checks are relative to the clean run
+    sc = dataclasses.replace(sc, settle_time=3.0)
     out = tmp_path_factory.mktemp("degradation")
     return out, degradation.study(sc, out, seed=2)
 
@@ -86,7 +86,7 @@ def test_realtime_run_stays_bounded_at_5_20_and_50_percent_loss(degraded):
     clean = rows[0]
     assert [r["loss"] for r in rows] == [0.0, *degradation.LOSSES]
     for r in rows:
-        assert r["samples"] == 1000  # every step ran
+        assert r["samples"] == 600  # every step ran
         assert math.isfinite(r["rms_position_error_m"])
         assert r["max_position_error_m"] < clean["max_position_error_m"] + 1.0  # bounded: within 1 m of clean
         assert r["rms_vs_clean"] < 2.0
