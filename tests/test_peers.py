@@ -1,13 +1,15 @@
-"""Processes coming and going: the launcher (`msv-hil run`) leaves nothing behind, on success,
-on a child's failure and on Ctrl-C; a port already in use is said clearly, exit status 2.
+"""Processes coming and going: the launcher (`msv-hil run`) leaves nothing behind, on success
+(after a SIGSTOP and SIGCONT of the launcher mid-run), on a child's failure and on Ctrl-C; a port already in use is said clearly, exit status 2.
 
 (Peers killed mid-run, the failsafe and the watchdog, are in tests/test_link.py.)
 """
 from __future__ import annotations
 
+import json
 import os
 import signal
 import socket
+import time
 
 import pytest
 
@@ -22,14 +24,23 @@ def _run_args(out, duration: str) -> tuple[str, ...]:
             "--settle-time", "1", "--loss", "0.1", "--compare", "none", "--no-telemetry", "--out", str(out))
 
 
-def test_launcher_stops_every_child_on_success(tmp_path):
+def test_launcher_stops_every_child_on_success_after_a_stop_and_continue(tmp_path):
+    """A run whose launcher is stopped (SIGSTOP) mid-run and continued: the children run on
+    meanwhile, the run completes (exit 0, every sample, no failsafe), and no child is left."""
     out = tmp_path / "run"
     with Procs() as procs:
-        launcher = procs.start(*_run_args(out, "3"))
+        launcher = procs.start(*_run_args(out, "3"), new_session=True)
         kids = children_up(launcher, out)
+        os.kill(launcher.pid, signal.SIGSTOP)
+        deadline = time.monotonic() + 10.0
+        while not launch.stopped(launcher.p) and time.monotonic() < deadline:  # the kernel has stopped it
+            time.sleep(0.01)
+        assert launch.stopped(launcher.p)
+        os.kill(launcher.pid, signal.SIGCONT)
         assert launcher.p.wait(timeout=120) == 0, launcher.output("err")
     assert alive(kids) == [] and mentioning(out) == []
-    assert (out / "metrics.json").exists()
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["complete"] is True and m["samples"] == 300 and m["counts"]["failsafe_entries"] == 0
 
 
 def test_launcher_stops_every_child_when_one_fails(tmp_path):

@@ -128,22 +128,8 @@ def test_a_child_that_dies_or_is_stopped_fails_the_run_within_a_second(tmp_path,
     print(f"{module} {signal.Signals(sig).name}: the launcher's line {noticed:.2f} s later")
 
 
-def test_a_stopped_launcher_that_is_continued_finishes_its_run(tmp_path):
-    out = tmp_path / "run"
-    args = list(_run(out, "--no-telemetry"))
-    args[args.index("60")] = "3"
-    with Procs() as procs:
-        launcher = procs.start(*args, new_session=True)
-        children_up(launcher, out, needs=(PLANT, AUTOPILOT))
-        os.kill(launcher.pid, signal.SIGSTOP)
-        deadline = time.monotonic() + 10.0
-        while not launch.stopped(launcher.p) and time.monotonic() < deadline:  # the kernel has stopped it
-            time.sleep(0.01)
-        assert launch.stopped(launcher.p)
-        os.kill(launcher.pid, signal.SIGCONT)
-        assert launcher.p.wait(timeout=60) == 0, launcher.output("err")
-    m = json.loads((out / "metrics.json").read_text())
-    assert m["complete"] is True and m["samples"] == 300 and m["counts"]["failsafe_entries"] == 0
+# a stopped launcher that is continued finishes its run: tests/test_peers.py's success run is stopped
+# and continued on its way (one run for both)
 
 
 @pytest.mark.parametrize("sig,status", [(signal.SIGINT, 130), (signal.SIGTERM, 143), (signal.SIGHUP, 129)])
