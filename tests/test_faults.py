@@ -13,7 +13,7 @@ import sys
 import numpy as np
 import pytest
 
-from bridge import degradation, inprocess, launch
+from bridge import cli, degradation, inprocess, launch
 from bridge.link.faultproxy import Direction, Faults
 from bridge.scenario import load
 
@@ -75,8 +75,8 @@ def test_realtime_duplicates_and_reordering_apply_each_setpoint_once_in_order(tm
 
 @pytest.fixture(scope="module")
 def degraded(tmp_path_factory):
-    sc = load("paper").with_duration(10.0)
-    sc = dataclasses.replace(sc, settle_time=4.0)
+    sc = load("paper").with_duration(6.0)  # 600 samples a rate: the checks are relative to the clean run
+    sc = dataclasses.replace(sc, settle_time=3.0)
     out = tmp_path_factory.mktemp("degradation")
     return out, degradation.study(sc, out, seed=2)
 
@@ -86,7 +86,7 @@ def test_realtime_run_stays_bounded_at_5_20_and_50_percent_loss(degraded):
     clean = rows[0]
     assert [r["loss"] for r in rows] == [0.0, *degradation.LOSSES]
     for r in rows:
-        assert r["samples"] == 1000  # every step ran
+        assert r["samples"] == 600  # every step ran
         assert math.isfinite(r["rms_position_error_m"])
         assert r["max_position_error_m"] < clean["max_position_error_m"] + 1.0  # bounded: within 1 m of clean
         assert r["rms_vs_clean"] < 2.0
@@ -119,11 +119,11 @@ def test_msv_hil_run_takes_fault_options_and_reports_them(tmp_path):
 
 
 @pytest.mark.parametrize("option", [["--loss", "1.5"], ["--burst", "0.5"], ["--delay-ms", "-1"]])
-def test_bad_fault_option_exits_2(tmp_path, option):
-    r = subprocess.run([sys.executable, "-m", "bridge.cli", "run", "paper", "--no-gcs", "--clock", "realtime", *option,
-                        "--out", str(tmp_path)], capture_output=True, text=True, timeout=60)
-    assert r.returncode == 2
-    assert option[0].lstrip("-").replace("-", "_").split("_")[0] in r.stderr
+def test_bad_fault_option_exits_2(tmp_path, capsys, option):
+    # in process (msv-hil's main, as tests/test_bad_input.py calls it): refused before anything starts
+    assert cli.main(["run", "paper", "--no-gcs", "--clock", "realtime", *option, "--out", str(tmp_path / "out")]) == 2
+    assert option[0].lstrip("-").replace("-", "_").split("_")[0] in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
 
 
 @pytest.mark.soak

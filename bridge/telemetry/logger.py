@@ -39,7 +39,7 @@ from mcap.writer import CompressionType, Writer
 
 from bridge import scenario as scenarios
 from bridge.config import ConfigError
-from bridge.stopping import die_with_launcher, event_on_signals, peak_rss_kib
+from bridge.stopping import die_with_launcher, event_on_signals, leaving, peak_rss_kib
 from bridge.telemetry.scene import FORCE_SCHEMA, SampleClock, Scene
 from bridge.telemetry.schemas import encoded, schema_for_key
 from bridge.telemetry.session import add_options, open_session, prefix_keys
@@ -346,8 +346,8 @@ def main(argv: list[str] | None = None) -> int:
     except (zenoh.ZError, ConfigError) as exc:
         print(f"msv-log: {exc}", file=sys.stderr)
         return 2
-    stopping = event_on_signals()
     inbox: queue.SimpleQueue = queue.SimpleQueue()
+    stopping = event_on_signals(wake=lambda: inbox.put(None))  # a stop ends the loop's wait on the inbox
 
     def arrived(s: zenoh.Sample) -> None:  # zenoh's thread: queue and return
         inbox.put((str(s.key_expr), str(s.encoding), s.payload.to_bytes(), time.time_ns()))
@@ -380,7 +380,9 @@ def main(argv: list[str] | None = None) -> int:
         for s in subs:
             s.undeclare()
         while not inbox.empty():
-            log.write(*inbox.get())
+            item = inbox.get()
+            if item is not None:  # not a stop's wake-up
+                log.write(*item)
         summary = log.close()
         print("SUMMARY " + json.dumps(summary), flush=True)
     finally:
@@ -389,4 +391,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(leaving(main()))
