@@ -34,7 +34,7 @@ def test_readme_gives_exactly_two_setup_commands():
 
 
 CHEAP = [p for p in sorted((ROOT / "docs").glob("*.md")) if _shell_blocks(p)]
-AT_ONCE = 2  # runs at a time: the main job (lockstep, CPU) beside the real-time ones (mostly waiting on the clock)
+AT_ONCE = 3  # runs at a time: the main job (lockstep, CPU) beside the real-time ones (mostly waiting on the clock)
 
 
 def _cheap_args(cmd: str) -> list[str] | None:
