@@ -84,6 +84,16 @@ K_S = 0.5  # 1/s: along-path gain of the update law; a still boat holds the targ
 REST_M_S = 0.05  # entered slower than this, a target starts from rest: a boat at rest that the waves move, or
 # whose first estimates of velocity are off (cs2-hil: 0.03 m/s surge in the first 0.1 s)
 DT_MAX_S = 0.1  # s: the longest step s is advanced over
+# line-of-sight steering (``Target(..., law=...)``)
+LOS = True  # the vehicle steers its paths by line of sight
+LOS_LOOKAHEAD_M = 0.5  # lookahead distance Delta: the course turns atan(e / Delta) towards the path
+LOS_CRAB_S = 0.3  # s: time constant of the low-passed crab angle atan2(v, u) the heading subtracts
+LOS_ALONG = 0.3  # 1/s: the speed asked is the target's plus this times its lead along the path
+LOS_MIN_U = 0.01  # m/s: the least speed asked (the law's heading command needs a velocity)
+LOS_BLEND_M = 0.3  # m: over the last this much of a path that ends the law's own tracking takes over
+LOS_U_MIN_CRAB = 0.05  # m/s: the crab angle's surge is at least this
+LOS_SURGE_SHARE = 0.5  # the surge asked is at least this share of the speed over ground asked
+LOS_SWAY_K = 0.55  # m: a turn's steady sway v = -K r, so its crab angle is -atan(K kappa)
 MIN_LEG_M = 1e-6  # shorter legs (repeated waypoints) are merged
 _STRAIGHT = 1e-6  # rad: turns smaller than this are none
 
@@ -371,9 +381,10 @@ def loiter(start: tuple[float, float], heading: float, radius: float, speed: flo
 class Target:
     """The virtual target on ``path``: s from 0 at time ``t0``, entering at speed ``speed``."""
 
-    __slots__ = ("path", "t", "s", "sd", "sdd", "lead", "preview")
+    __slots__ = ("path", "t", "s", "sd", "sdd", "lead", "preview", "law", "boat", "psi_d", "u_d", "cross",
+                 "uf", "vf", "blend")
 
-    def __init__(self, path: Path, t0: float, speed: float = 0.0, preview: float = 0.0):
+    def __init__(self, path: Path, t0: float, speed: float = 0.0, preview: float = 0.0, law=None):
         self.path = path
         self.t = float(t0)
         self.s = 0.0
@@ -381,6 +392,11 @@ class Target:
         self.sdd = 0.0
         self.lead = 0.0  # e_along at the last update
         self.preview = max(0.0, float(preview))  # s: the velocity points along the tangent this far ahead
+        self.law = law  # the law's position gain c(|z_e|): line-of-sight steering handed to it (None: off)
+        self.boat = None  # the boat's state at the last update
+        self.psi_d = self.u_d = self.cross = 0.0
+        self.uf = self.vf = None  # low-passed surge and sway
+        self.blend = 0.0
         if self.sd < REST_M_S and path.segments:  # from rest: where the update law holds a target for a still boat
             self.sd = 0.0
             self.s = min(path.top_speed / K_S, path.length)
@@ -416,6 +432,37 @@ class Target:
             sd = 0.0
         self.sdd = (sd - self.sd) / dt if dt > 0.0 else 0.0
         self.s, self.sd, self.t = s, sd, t
+        if self.law is not None and len(boat) >= 6:
+            self._steer(dt, boat, x, y, tx, ty)
+
+    def _steer(self, dt: float, boat, x: float, y: float, tx: float, ty: float) -> None:
+        """Line-of-sight heading and speed for the boat (Breivik & Fossen): the path's course
+        (at the preview point), turned atan(e / Delta) towards the path, less the low-passed
+        crab angle; the target's speed plus LOS_ALONG times its lead."""
+        self.boat = boat
+        bx, by, psi, u, v = boat[0], boat[1], boat[2], boat[3], boat[4]
+        p = self.path
+        e = -ty * (bx - x) + tx * (by - y)  # to starboard of the path
+        self.cross = e
+        k_now = p.at(self.s)[4]
+        cx, cy, kp = tx, ty, k_now
+        if self.preview > 0.0 and self.sd > 0.0:
+            cx, cy, kp = p.at(self.s + self.sd * self.preview)[2:5]
+        chi = math.atan2(cy, cx) - math.atan(e / LOS_LOOKAHEAD_M)
+        if self.uf is None:
+            self.uf = 0.0
+        beta_now = math.atan2(v, max(u, LOS_U_MIN_CRAB)) + math.atan(LOS_SWAY_K * k_now)
+        if dt > 0.0:
+            self.uf += (1.0 - math.exp(-dt / LOS_CRAB_S)) * (beta_now - self.uf)
+        beta = self.uf - math.atan(LOS_SWAY_K * kp)
+        self.psi_d = chi - beta
+        if self.vf is None:
+            self.vf = v
+        elif dt > 0.0:
+            self.vf += (1.0 - math.exp(-dt / LOS_CRAB_S)) * (v - self.vf)
+        ground = max(LOS_MIN_U, self.sd + LOS_ALONG * self.lead)  # the speed over ground asked
+        self.u_d = max(math.sqrt(max(ground * ground - self.vf * self.vf, 0.0)), LOS_SURGE_SHARE * ground)
+        self.blend = 1.0 if p.periodic else min(1.0, max(0.0, (p.length - self.s) / LOS_BLEND_M))
 
     def __call__(self, t: float) -> RefSample:
         tau = t - self.t
@@ -427,7 +474,18 @@ class Target:
         if self.preview > 0.0 and sd > 0.0:  # the course preview: tangent and curvature further on
             tx, ty, k = self.path.at(s + sd * self.preview)[2:]
         k2 = k * sd * sd  # p_d'' s'^2: curvature times the normal (-T_y, T_x)
-        return x, y, tx * sd, ty * sd, tx * sdd - ty * k2, ty * sdd + tx * k2
+        xd, yd = tx * sd, ty * sd
+        if self.boat is not None and tau <= 0.0 and self.blend > 0.0:
+            # the velocity the law turns into psi* = psi_d, u* = u_d: a0 = u_d e(psi_d) + v n(psi_d),
+            # and its position term c z_e added back
+            b = self.boat
+            c, sn = math.cos(self.psi_d), math.sin(self.psi_d)
+            ax, ay = self.u_d * c - b[4] * sn, self.u_d * sn + b[4] * c
+            ex, ey = b[0] - x, b[1] - y
+            g = self.law(math.hypot(ex, ey))
+            w = self.blend
+            xd, yd = w * (ax + g * ex) + (1.0 - w) * xd, w * (ay + g * ey) + (1.0 - w) * yd
+        return x, y, xd, yd, tx * sdd - ty * k2, ty * sdd + tx * k2
 
     def course(self) -> tuple[float, float, float]:
         """(x, y, course) of the target now, and its speed is ``sd``."""

@@ -69,6 +69,8 @@ class AutopilotNode:
         self.scale_r = phi_scale(scenario.bounds_r)
         self.codec = Codec(system_id, AUTOPILOT_COMPONENT, v2_only=True)
         self.autopilot = build_autopilot(scenario, variant, self.vehicle.reference, self.parameters)
+        # paths are steered by line of sight through the backstepping law (autopilot.guidance); LOS-PID has its own
+        self.vehicle.law = None if variant == "los-pid" else self._law_gain
         self.zeroed = False  # inactive (disarmed, MANUAL) and the zero set-point sent
         self.log = Recorder(COLUMNS)
         self.last_usec = -1
@@ -187,6 +189,11 @@ class AutopilotNode:
             self.setpoints_sent += 1
             self.last_setpoint_usec = tel_usec
         return self._answer(tel_usec, out)
+
+    def _law_gain(self, distance: float) -> float | None:
+        """The backstepping law's position gain c = k11 + k12 / sqrt(|z_e|^2 + delta^2) (eq. 12)."""
+        g = self.autopilot.controller.gains
+        return g.k11 + g.k12 / math.sqrt(distance * distance + g.delta * g.delta)
 
     def _applied(self, held: tuple[float, float]) -> tuple[float, float]:
         """What the thrusters delivered since the last sample, as a fraction (-1..1) of the

@@ -46,6 +46,7 @@ from typing import Callable, Sequence
 
 from autopilot.battery import Battery
 from autopilot.fence import Fence
+from autopilot import guidance
 from autopilot.guidance import Target, legs, loiter, stop
 from autopilot.modes import AUTO, GUIDED, HOLD, LOITER, MANUAL, MODE_NAMES, RTL  # noqa: F401  (the vehicle's modes, kept in a leaf)
 from autopilot.params import VehicleParams
@@ -101,6 +102,7 @@ class Vehicle:
         self.failsafe = False  # telemetry from the plant lost (set by msv-autopilot)
         self.notices: deque[tuple[int, str]] = deque(maxlen=32)
         self._engage_pending = mode != AUTO
+        self.law = None  # the trajectory-tracking law's position gain c(|z_e|): paths are steered by line of sight
 
     @property
     def settings(self) -> VehicleParams:
@@ -373,4 +375,4 @@ class Vehicle:
             self.loiter_point = path.point
         else:  # HOLD, GUIDED without target, MANUAL (the controller does not run)
             path = stop(here, course, speed)
-        self.reference = Target(path, self.t, speed, s.wp_preview)
+        self.reference = Target(path, self.t, speed, s.wp_preview, self.law if guidance.LOS else None)
