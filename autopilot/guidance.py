@@ -87,12 +87,17 @@ DT_MAX_S = 0.1  # s: the longest step s is advanced over
 # line-of-sight steering (``Target(..., law=...)``)
 LOS = True  # the vehicle steers its paths by line of sight
 LOS_LOOKAHEAD_M = 0.5  # lookahead distance Delta: the course turns atan(e / Delta) towards the path
-LOS_CRAB_S = 0.3  # s: time constant of the low-passed crab angle atan2(v, u) the heading subtracts
+LOS_CRAB_S = 0.1  # s: time constant of the low-passed crab angle atan2(v, u) the heading subtracts
 LOS_ALONG = 0.3  # 1/s: the speed asked is the target's plus this times its lead along the path
 LOS_MIN_U = 0.01  # m/s: the least speed asked (the law's heading command needs a velocity)
 LOS_BLEND_M = 0.3  # m: over the last this much of a path that ends the law's own tracking takes over
 LOS_U_MIN_CRAB = 0.05  # m/s: the crab angle's surge is at least this
 LOS_SURGE_SHARE = 0.5  # the surge asked is at least this share of the speed over ground asked
+LOS_START_ARC = True  # from rest a path starts with a turn onto its first leg (False: the boat turns on the spot)
+LOS_MAX_ERR = 2.5  # rad: the heading asked is at most this far from the boat's
+LOS_PREVIEW_SCALE = 1.0
+LOS_CRAB_R = False
+LOS_TURN_POW = 0.0  # the speed asked is cos(heading error) to this power times ... (0: off)
 LOS_SWAY_K = 0.55  # m: a turn's steady sway v = -K r, so its crab angle is -atan(K kappa)
 MIN_LEG_M = 1e-6  # shorter legs (repeated waypoints) are merged
 _STRAIGHT = 1e-6  # rad: turns smaller than this are none
@@ -382,7 +387,7 @@ class Target:
     """The virtual target on ``path``: s from 0 at time ``t0``, entering at speed ``speed``."""
 
     __slots__ = ("path", "t", "s", "sd", "sdd", "lead", "preview", "law", "boat", "psi_d", "u_d", "cross",
-                 "uf", "vf", "blend")
+                 "beta_f", "vf", "blend", "err")
 
     def __init__(self, path: Path, t0: float, speed: float = 0.0, preview: float = 0.0, law=None):
         self.path = path
@@ -395,8 +400,9 @@ class Target:
         self.law = law  # the law's position gain c(|z_e|): line-of-sight steering handed to it (None: off)
         self.boat = None  # the boat's state at the last update
         self.psi_d = self.u_d = self.cross = 0.0
-        self.uf = self.vf = None  # low-passed surge and sway
+        self.beta_f = self.vf = None  # low-passed crab angle (less the modelled one) and sway
         self.blend = 0.0
+        self.err = None  # heading asked less the boat's, unwrapped
         if self.sd < REST_M_S and path.segments:  # from rest: where the update law holds a target for a still boat
             self.sd = 0.0
             self.s = min(path.top_speed / K_S, path.length)
@@ -435,6 +441,10 @@ class Target:
         if self.law is not None and len(boat) >= 6:
             self._steer(dt, boat, x, y, tx, ty)
 
+    def carry(self, old: "Target") -> None:
+        """Go on steering as ``old`` did: its low-passed crab angle and sway, its heading error."""
+        self.beta_f, self.vf, self.err = old.beta_f, old.vf, old.err
+
     def _steer(self, dt: float, boat, x: float, y: float, tx: float, ty: float) -> None:
         """Line-of-sight heading and speed for the boat (Breivik & Fossen): the path's course
         (at the preview point), turned atan(e / Delta) towards the path, less the low-passed
@@ -447,20 +457,30 @@ class Target:
         k_now = p.at(self.s)[4]
         cx, cy, kp = tx, ty, k_now
         if self.preview > 0.0 and self.sd > 0.0:
-            cx, cy, kp = p.at(self.s + self.sd * self.preview)[2:5]
+            cx, cy, kp = p.at(self.s + self.sd * self.preview * LOS_PREVIEW_SCALE)[2:5]
         chi = math.atan2(cy, cx) - math.atan(e / LOS_LOOKAHEAD_M)
-        if self.uf is None:
-            self.uf = 0.0
-        beta_now = math.atan2(v, max(u, LOS_U_MIN_CRAB)) + math.atan(LOS_SWAY_K * k_now)
+        if self.beta_f is None:
+            self.beta_f = 0.0
+        if LOS_CRAB_R:  # the sway the yaw rate itself makes, -K r, left to the model
+            beta_now = math.atan2(v + LOS_SWAY_K * boat[5], max(u, LOS_U_MIN_CRAB))
+        else:
+            beta_now = math.atan2(v, max(u, LOS_U_MIN_CRAB)) + math.atan(LOS_SWAY_K * k_now)
         if dt > 0.0:
-            self.uf += (1.0 - math.exp(-dt / LOS_CRAB_S)) * (beta_now - self.uf)
-        beta = self.uf - math.atan(LOS_SWAY_K * kp)
-        self.psi_d = chi - beta
+            self.beta_f += (1.0 - math.exp(-dt / LOS_CRAB_S)) * (beta_now - self.beta_f)
+        beta = self.beta_f - math.atan(LOS_SWAY_K * kp)
+        psi_d = chi - beta
+        # the heading error followed continuously (a turn keeps its direction through +-pi) and
+        # the heading asked at most LOS_MAX_ERR from the boat's, so the law's wrapped error keeps its sign
+        raw = psi_d - psi
+        ref = 0.0 if self.err is None else self.err
+        self.err = err = ref + (raw - ref + math.pi) % (2.0 * math.pi) - math.pi
+        self.psi_d = psi + min(max(err, -LOS_MAX_ERR), LOS_MAX_ERR)
         if self.vf is None:
             self.vf = v
         elif dt > 0.0:
             self.vf += (1.0 - math.exp(-dt / LOS_CRAB_S)) * (v - self.vf)
-        ground = max(LOS_MIN_U, self.sd + LOS_ALONG * self.lead)  # the speed over ground asked
+        facing = math.cos(err) ** LOS_TURN_POW if abs(err) < 0.5 * math.pi else 0.0  # turn before running
+        ground = max(LOS_MIN_U, (self.sd + LOS_ALONG * self.lead) * facing)  # the speed over ground asked
         self.u_d = max(math.sqrt(max(ground * ground - self.vf * self.vf, 0.0)), LOS_SURGE_SHARE * ground)
         self.blend = 1.0 if p.periodic else min(1.0, max(0.0, (p.length - self.s) / LOS_BLEND_M))
 

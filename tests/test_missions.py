@@ -43,9 +43,10 @@ def _guided_for_15_s(scenario, target):
     return rig, rig.vehicle
 
 
-def _bare(target: Target) -> Target:
-    """The same virtual target without the course preview."""
-    bare = Target(target.path, target.t, target.sd)
+def _bare(target: Target, preview: bool = False) -> Target:
+    """The same virtual target on its path without the line-of-sight steering (the velocity along
+    the path) and, unless ``preview``, without the course preview."""
+    bare = Target(target.path, target.t, target.sd, target.preview if preview else 0.0)
     bare.s, bare.sdd = target.s, target.sdd
     return bare
 
@@ -57,11 +58,12 @@ def test_a_new_target_continues_from_the_virtual_target_and_a_repeated_one_chang
         rig.position_target(4.0, 0.0)
         rig.step()
     assert v.reference is first and first.sd > 0.1
-    before = first(v.t)
+    before = _bare(first, preview=True)(v.t)
     rig.position_target(4.0, 3.0)  # a new one, between two samples
     after = v.reference
     assert after is not first and after.path.end == pytest.approx((4.0, 3.0))
-    now = after(v.t)
+    assert (after.beta_f, after.err) == (first.beta_f, first.err)  # the line-of-sight steering goes on
+    now = _bare(after, preview=True)(v.t)
     assert now[:2] == pytest.approx(before[:2], abs=1e-9)  # same place and speed: no restart
     assert math.hypot(*now[2:4]) == pytest.approx(math.hypot(*before[2:4]), abs=1e-9)
     # the same course too, but for the course preview (WP_PREVIEW) that already looks into the new turn
