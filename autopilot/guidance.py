@@ -97,6 +97,7 @@ LOS_START_ARC = True  # from rest a path starts with a turn onto its first leg (
 LOS_MAX_ERR = 2.5  # rad: the heading asked is at most this far from the boat's
 LOS_PREVIEW_SCALE = 1.0
 LOS_CRAB_R = False
+LOS_CRAB_GAIN = 0.75
 LOS_TURN_POW = 0.0  # the speed asked is cos(heading error) to this power times ... (0: off)
 LOS_SWAY_K = 0.55  # m: a turn's steady sway v = -K r, so its crab angle is -atan(K kappa)
 MIN_LEG_M = 1e-6  # shorter legs (repeated waypoints) are merged
@@ -467,7 +468,7 @@ class Target:
             beta_now = math.atan2(v, max(u, LOS_U_MIN_CRAB)) + math.atan(LOS_SWAY_K * k_now)
         if dt > 0.0:
             self.beta_f += (1.0 - math.exp(-dt / LOS_CRAB_S)) * (beta_now - self.beta_f)
-        beta = self.beta_f - math.atan(LOS_SWAY_K * kp)
+        beta = LOS_CRAB_GAIN * self.beta_f - math.atan(LOS_SWAY_K * kp)
         psi_d = chi - beta
         # the heading error followed continuously (a turn keeps its direction through +-pi) and
         # the heading asked at most LOS_MAX_ERR from the boat's, so the law's wrapped error keeps its sign
