@@ -98,6 +98,9 @@ LOS_MAX_ERR = 2.5  # rad: the heading asked is at most this far from the boat's
 LOS_PREVIEW_SCALE = 1.0
 LOS_CRAB_R = False
 LOS_CRAB_GAIN = 0.75
+LOS_INT = 0.2
+LOS_INT_MAX_M = 0.2
+LOS_INT_BAND_M = 0.1
 LOS_TURN_POW = 0.0  # the speed asked is cos(heading error) to this power times ... (0: off)
 LOS_SWAY_K = 0.55  # m: a turn's steady sway v = -K r, so its crab angle is -atan(K kappa)
 MIN_LEG_M = 1e-6  # shorter legs (repeated waypoints) are merged
@@ -388,7 +391,7 @@ class Target:
     """The virtual target on ``path``: s from 0 at time ``t0``, entering at speed ``speed``."""
 
     __slots__ = ("path", "t", "s", "sd", "sdd", "lead", "preview", "law", "boat", "psi_d", "u_d", "cross",
-                 "beta_f", "vf", "blend", "err")
+                 "beta_f", "vf", "blend", "err", "e_int")
 
     def __init__(self, path: Path, t0: float, speed: float = 0.0, preview: float = 0.0, law=None):
         self.path = path
@@ -404,6 +407,7 @@ class Target:
         self.beta_f = self.vf = None  # low-passed crab angle (less the modelled one) and sway
         self.blend = 0.0
         self.err = None  # heading asked less the boat's, unwrapped
+        self.e_int = 0.0  # integral of the cross-track error (integral LOS)
         if self.sd < REST_M_S and path.segments:  # from rest: where the update law holds a target for a still boat
             self.sd = 0.0
             self.s = min(path.top_speed / K_S, path.length)
@@ -444,7 +448,7 @@ class Target:
 
     def carry(self, old: "Target") -> None:
         """Go on steering as ``old`` did: its low-passed crab angle and sway, its heading error."""
-        self.beta_f, self.vf, self.err = old.beta_f, old.vf, old.err
+        self.beta_f, self.vf, self.err, self.e_int = old.beta_f, old.vf, old.err, old.e_int
 
     def _steer(self, dt: float, boat, x: float, y: float, tx: float, ty: float) -> None:
         """Line-of-sight heading and speed for the boat (Breivik & Fossen): the path's course
@@ -459,7 +463,11 @@ class Target:
         cx, cy, kp = tx, ty, k_now
         if self.preview > 0.0 and self.sd > 0.0:
             cx, cy, kp = p.at(self.s + self.sd * self.preview * LOS_PREVIEW_SCALE)[2:5]
-        chi = math.atan2(cy, cx) - math.atan(e / LOS_LOOKAHEAD_M)
+        delta = LOS_LOOKAHEAD_M
+        if LOS_INT > 0.0 and dt > 0.0 and abs(e) < LOS_INT_BAND_M:  # integral LOS (Borhaug, Pavlov & Pettersen): the steady crab left over
+            ei = self.e_int + dt * self.sd * delta * e / ((e + LOS_INT * self.e_int) ** 2 + delta * delta)
+            self.e_int = min(max(ei, -LOS_INT_MAX_M / LOS_INT), LOS_INT_MAX_M / LOS_INT)
+        chi = math.atan2(cy, cx) - math.atan((e + LOS_INT * self.e_int) / delta)
         if self.beta_f is None:
             self.beta_f = 0.0
         if LOS_CRAB_R:  # the sway the yaw rate itself makes, -K r, left to the model
