@@ -84,25 +84,21 @@ K_S = 0.5  # 1/s: along-path gain of the update law; a still boat holds the targ
 REST_M_S = 0.05  # entered slower than this, a target starts from rest: a boat at rest that the waves move, or
 # whose first estimates of velocity are off (cs2-hil: 0.03 m/s surge in the first 0.1 s)
 DT_MAX_S = 0.1  # s: the longest step s is advanced over
-# line-of-sight steering (``Target(..., law=...)``)
-LOS = True  # the vehicle steers its paths by line of sight
+# line-of-sight steering (``Target(..., law=...)``, "Line of sight" above)
+LOS = True  # the vehicle steers its paths by line of sight through the backstepping law
 LOS_LOOKAHEAD_M = 0.5  # lookahead distance Delta: the course turns atan(e / Delta) towards the path
-LOS_CRAB_S = 0.1  # s: time constant of the low-passed crab angle atan2(v, u) the heading subtracts
-LOS_ALONG = 0.3  # 1/s: the speed asked is the target's plus this times its lead along the path
+LOS_INT = 0.2  # sigma of integral LOS: the course turns atan((e + sigma e_int) / Delta)
+LOS_INT_BAND_M = 0.1  # m: e_int integrates only this close to the path (not through a start's swing)
+LOS_INT_MAX_M = 0.2  # m: |sigma e_int| at most this
+LOS_SWAY_K = 0.55  # m: CyberShip II's sway in a steady turn, v = -K r: a crab angle of -atan(K kappa)
+LOS_CRAB_S = 0.1  # s: time constant of the low-passed measured crab angle (less the modelled one)
+LOS_CRAB_GAIN = 0.75  # share of that remainder subtracted from the heading (less gain round the yaw-sway loop)
+LOS_U_MIN_CRAB = 0.05  # m/s: the measured crab angle is atan2(v, max(u, this))
+LOS_ALONG = 0.3  # 1/s: the speed over ground asked is the target's plus this times its lead along the path
+LOS_SURGE_SHARE = 0.5  # the surge asked, sqrt(U^2 - v^2), is at least this share of that speed U
 LOS_MIN_U = 0.01  # m/s: the least speed asked (the law's heading command needs a velocity)
-LOS_BLEND_M = 0.3  # m: over the last this much of a path that ends the law's own tracking takes over
-LOS_U_MIN_CRAB = 0.05  # m/s: the crab angle's surge is at least this
-LOS_SURGE_SHARE = 0.5  # the surge asked is at least this share of the speed over ground asked
-LOS_START_ARC = True  # from rest a path starts with a turn onto its first leg (False: the boat turns on the spot)
 LOS_MAX_ERR = 2.5  # rad: the heading asked is at most this far from the boat's
-LOS_PREVIEW_SCALE = 1.0
-LOS_CRAB_R = False
-LOS_CRAB_GAIN = 0.75
-LOS_INT = 0.2
-LOS_INT_MAX_M = 0.2
-LOS_INT_BAND_M = 0.1
-LOS_TURN_POW = 0.0  # the speed asked is cos(heading error) to this power times ... (0: off)
-LOS_SWAY_K = 0.55  # m: a turn's steady sway v = -K r, so its crab angle is -atan(K kappa)
+LOS_BLEND_M = 0.3  # m: over the last this much of a path that ends, the law's own tracking takes over
 MIN_LEG_M = 1e-6  # shorter legs (repeated waypoints) are merged
 _STRAIGHT = 1e-6  # rad: turns smaller than this are none
 
@@ -451,9 +447,7 @@ class Target:
         self.beta_f, self.vf, self.err, self.e_int = old.beta_f, old.vf, old.err, old.e_int
 
     def _steer(self, dt: float, boat, x: float, y: float, tx: float, ty: float) -> None:
-        """Line-of-sight heading and speed for the boat (Breivik & Fossen): the path's course
-        (at the preview point), turned atan(e / Delta) towards the path, less the low-passed
-        crab angle; the target's speed plus LOS_ALONG times its lead."""
+        """The line-of-sight heading psi_d and surge u_d for this sample (module docstring)."""
         self.boat = boat
         bx, by, psi, u, v = boat[0], boat[1], boat[2], boat[3], boat[4]
         p = self.path
@@ -462,18 +456,15 @@ class Target:
         k_now = p.at(self.s)[4]
         cx, cy, kp = tx, ty, k_now
         if self.preview > 0.0 and self.sd > 0.0:
-            cx, cy, kp = p.at(self.s + self.sd * self.preview * LOS_PREVIEW_SCALE)[2:5]
+            cx, cy, kp = p.at(self.s + self.sd * self.preview)[2:5]
         delta = LOS_LOOKAHEAD_M
-        if LOS_INT > 0.0 and dt > 0.0 and abs(e) < LOS_INT_BAND_M:  # integral LOS (Borhaug, Pavlov & Pettersen): the steady crab left over
+        if LOS_INT > 0.0 and dt > 0.0 and abs(e) < LOS_INT_BAND_M:  # integral LOS: the steady crab left over
             ei = self.e_int + dt * self.sd * delta * e / ((e + LOS_INT * self.e_int) ** 2 + delta * delta)
             self.e_int = min(max(ei, -LOS_INT_MAX_M / LOS_INT), LOS_INT_MAX_M / LOS_INT)
         chi = math.atan2(cy, cx) - math.atan((e + LOS_INT * self.e_int) / delta)
         if self.beta_f is None:
             self.beta_f = 0.0
-        if LOS_CRAB_R:  # the sway the yaw rate itself makes, -K r, left to the model
-            beta_now = math.atan2(v + LOS_SWAY_K * boat[5], max(u, LOS_U_MIN_CRAB))
-        else:
-            beta_now = math.atan2(v, max(u, LOS_U_MIN_CRAB)) + math.atan(LOS_SWAY_K * k_now)
+        beta_now = math.atan2(v, max(u, LOS_U_MIN_CRAB)) + math.atan(LOS_SWAY_K * k_now)  # less the modelled
         if dt > 0.0:
             self.beta_f += (1.0 - math.exp(-dt / LOS_CRAB_S)) * (beta_now - self.beta_f)
         beta = LOS_CRAB_GAIN * self.beta_f - math.atan(LOS_SWAY_K * kp)
@@ -488,8 +479,7 @@ class Target:
             self.vf = v
         elif dt > 0.0:
             self.vf += (1.0 - math.exp(-dt / LOS_CRAB_S)) * (v - self.vf)
-        facing = math.cos(err) ** LOS_TURN_POW if abs(err) < 0.5 * math.pi else 0.0  # turn before running
-        ground = max(LOS_MIN_U, (self.sd + LOS_ALONG * self.lead) * facing)  # the speed over ground asked
+        ground = max(LOS_MIN_U, self.sd + LOS_ALONG * self.lead)  # the speed over ground asked
         self.u_d = max(math.sqrt(max(ground * ground - self.vf * self.vf, 0.0)), LOS_SURGE_SHARE * ground)
         self.blend = 1.0 if p.periodic else min(1.0, max(0.0, (p.length - self.s) / LOS_BLEND_M))
 

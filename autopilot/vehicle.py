@@ -361,19 +361,15 @@ class Vehicle:
             return
         here, course, speed = self._start()
         s = self.settings
-        if guidance.LOS and not guidance.LOS_START_ARC and speed < guidance.REST_M_S:
-            lead_in = None  # from rest the boat turns on the spot onto the first leg
-        else:
-            lead_in = course
         if self.mode == AUTO:
             if self.mission_state == COMPLETE:
                 self.next_wp = 0
             self.mission_state = ACTIVE
             self._leg_start = here
-            path = legs(here, [p for _, p in self.waypoints[self.next_wp:]], self.speed, s.wp_radius, lead_in)
+            path = legs(here, [p for _, p in self.waypoints[self.next_wp:]], self.speed, s.wp_radius, course)
         elif self.mode == GUIDED and self.guided_target is not None or self.mode == RTL:
             self.target = self.guided_target if self.mode == GUIDED else self.rtl_point(self.state[:2])
-            path = legs(here, [self.target], self.speed, s.wp_radius, lead_in)
+            path = legs(here, [self.target], self.speed, s.wp_radius, course)
         elif self.mode == LOITER:
             path = loiter(here, course, 0.5 * s.loit_radius, self.speed)
             self.loiter_point = path.point
