@@ -64,6 +64,42 @@ RMS starting along the first leg 0.080 m without, 0.050 / 0.022 / 0.024 m at tau
 0.9 s (worst of 8 start headings 0.17 / 0.12 / 0.14 / 0.16 m, set by the start); the boat
 passes the corners closer, 0.37 / 0.41 / 0.45 / 0.49 m at worst (WP_RADIUS 0.5), and at 1.2 s
 it cut them by more than WP_RADIUS. On straight legs it changes nothing.
+
+**Line of sight** (``Target(..., law=c)``, on by default through the vehicle, ``LOS``; not
+for LOS-PID, which has its own). The trajectory-tracking law alone takes its heading from
+``psi* = atan2(a0) - atan2(v, u*)`` with ``u* = sqrt(|a0|^2 - v^2)``: at 0.2 m/s in these
+turns CyberShip II slides outward as fast as it moves ahead (|v| about |a0|), so u* collapses
+(the boat crawled through the corners at 0.06 m/s) and psi* swings with the sway, which the
+yaw moment itself moves. Path following instead (Breivik & Fossen; integral LOS, Borhaug,
+Pavlov & Pettersen): at each sample the target works out the heading and surge it wants,
+
+    psi_d = chi_p - atan((e + sigma e_int) / Delta) - (g beta_f - atan(K kappa_p)),
+    u_d = max(sqrt(U^2 - v_f^2), U / 2),  U = s' + LOS_ALONG e_along,
+
+with chi_p and kappa_p the path's course and curvature at the preview point, e the boat's
+distance to starboard of the path at the target, e_int its integral (only within 0.1 m of the
+path), ``-atan(K kappa)`` the crab angle of a steady turn (K = 0.55 m: v = -K r, measured),
+beta_f the measured crab angle atan2(v, u) less that, low-passed (0.1 s) and taken at g = 0.75
+(the yaw-made sway closes a loop through it; all of it made the heading wobble on cs2-hil),
+v_f the sway low-passed; and hands the law the velocity its guidance turns into exactly
+those, ``a0 = u_d (cos, sin)(psi_d) + v (-sin, cos)(psi_d)``, plus the law's position term
+c(|z_e|) z_e added back (the position handed is the target's, so the logs keep the tracking
+error). The law's eq. (12)-(17) then run unchanged: psi* = psi_d, u* = u_d. The heading error
+is followed continuously and psi_d kept within 2.5 rad of the boat's heading, so a start
+facing away turns one way. Over the last 0.3 m of a path that ends the velocity blends back
+to the path's (the law holds the end point). Measured on 3 m squares from 8 headings
+(``python -m bridge.missions``, lockstep): paper RMS along leg 1 / worst 0.022 / 0.14 -> 0.023
+/ 0.077 m, within 0.03 m from 2 -> 3 of 8 headings (0.030 m from a fourth), max within 0.15 m
+3 -> 7 of 8, time at worst 1.27 -> 1.28x; cs2-hil ``noise-aware-aw`` RMS worst 0.27 -> 0.19 m,
+within 0.10 m 4 -> 6 of 8, max within 0.3 m 4 -> 7 of 8 (docs/ground-station.md). Tried and
+not kept: the crab filtered at 0.3 / 1 s (worse; 1 s lost the boat on cs2-hil), all of the
+measured crab (cs2-hil worst 0.24 m), the crab of the yaw rate modelled instead of the path's
+(-K r: lost the track), slower turns (TURN_RATE_RAD_S 0.25 / 0.2 / 0.15 / 0.1), the speed asked
+scaled by cos(heading error)^n (n = 1, 2, 4, 8: the boat slides at low speed, time to 1.4-2.2x),
+the path's speed lowered off the path, a turn on the spot instead of the start turn (the
+yaw-made sway carries the boat 0.4 m sideways, all counted), the start joining the first leg
+part way along it (lost the boat from 225 deg on cs2-hil), start turns 0.7-2x as wide, a
+longer or shorter lookahead (0.4, 0.7, 0.8 m), a longer preview.
 """
 from __future__ import annotations
 
@@ -98,6 +134,7 @@ LOS_ALONG = 0.3  # 1/s: the speed over ground asked is the target's plus this ti
 LOS_SURGE_SHARE = 0.5  # the surge asked, sqrt(U^2 - v^2), is at least this share of that speed U
 LOS_MIN_U = 0.01  # m/s: the least speed asked (the law's heading command needs a velocity)
 LOS_MAX_ERR = 2.5  # rad: the heading asked is at most this far from the boat's
+LOS_NEAR = 0.7  # farther from the target than this share of its leash, the law's own tracking takes over ...
 LOS_BLEND_M = 0.3  # m: over the last this much of a path that ends, the law's own tracking takes over
 MIN_LEG_M = 1e-6  # shorter legs (repeated waypoints) are merged
 _STRAIGHT = 1e-6  # rad: turns smaller than this are none
@@ -480,8 +517,13 @@ class Target:
         elif dt > 0.0:
             self.vf += (1.0 - math.exp(-dt / LOS_CRAB_S)) * (v - self.vf)
         ground = max(LOS_MIN_U, self.sd + LOS_ALONG * self.lead)  # the speed over ground asked
+
         self.u_d = max(math.sqrt(max(ground * ground - self.vf * self.vf, 0.0)), LOS_SURGE_SHARE * ground)
         self.blend = 1.0 if p.periodic else min(1.0, max(0.0, (p.length - self.s) / LOS_BLEND_M))
+        far = math.hypot(bx - x, by - y) - LOS_NEAR * p.leash
+        if far > 0.0:  # near the target's leash (beyond it, it waits): the law's own tracking brings the boat in
+            ramp = (1.0 - LOS_NEAR) * p.leash
+            self.blend *= max(0.0, 1.0 - far / ramp) if ramp > 0.0 else 0.0
 
     def __call__(self, t: float) -> RefSample:
         tau = t - self.t
