@@ -134,7 +134,6 @@ LOS_ALONG = 0.3  # 1/s: the speed over ground asked is the target's plus this ti
 LOS_SURGE_SHARE = 0.5  # the surge asked, sqrt(U^2 - v^2), is at least this share of that speed U
 LOS_MIN_U = 0.01  # m/s: the least speed asked (the law's heading command needs a velocity)
 LOS_MAX_ERR = 2.5  # rad: the heading asked is at most this far from the boat's
-LOS_NEAR = 0.7  # farther from the target than this share of its leash, the law's own tracking takes over ...
 LOS_BLEND_M = 0.3  # m: over the last this much of a path that ends, the law's own tracking takes over
 MIN_LEG_M = 1e-6  # shorter legs (repeated waypoints) are merged
 _STRAIGHT = 1e-6  # rad: turns smaller than this are none
@@ -499,6 +498,10 @@ class Target:
             ei = self.e_int + dt * self.sd * delta * e / ((e + LOS_INT * self.e_int) ** 2 + delta * delta)
             self.e_int = min(max(ei, -LOS_INT_MAX_M / LOS_INT), LOS_INT_MAX_M / LOS_INT)
         chi = math.atan2(cy, cx) - math.atan((e + LOS_INT * self.e_int) / delta)
+        dist = math.hypot(x - bx, y - by)
+        chase = dist > p.leash  # beyond its leash the target waits: the boat makes for it (pure pursuit)
+        if chase:
+            chi = math.atan2(y - by, x - bx)
         if self.beta_f is None:
             self.beta_f = 0.0
         beta_now = math.atan2(v, max(u, LOS_U_MIN_CRAB)) + math.atan(LOS_SWAY_K * k_now)  # less the modelled
@@ -517,13 +520,12 @@ class Target:
         elif dt > 0.0:
             self.vf += (1.0 - math.exp(-dt / LOS_CRAB_S)) * (v - self.vf)
         ground = max(LOS_MIN_U, self.sd + LOS_ALONG * self.lead)  # the speed over ground asked
+        if chase:
+            ground = max(LOS_MIN_U, min(p.top_speed, LOS_ALONG * dist))
 
         self.u_d = max(math.sqrt(max(ground * ground - self.vf * self.vf, 0.0)), LOS_SURGE_SHARE * ground)
         self.blend = 1.0 if p.periodic else min(1.0, max(0.0, (p.length - self.s) / LOS_BLEND_M))
-        far = math.hypot(bx - x, by - y) - LOS_NEAR * p.leash
-        if far > 0.0:  # near the target's leash (beyond it, it waits): the law's own tracking brings the boat in
-            ramp = (1.0 - LOS_NEAR) * p.leash
-            self.blend *= max(0.0, 1.0 - far / ramp) if ramp > 0.0 else 0.0
+
 
     def __call__(self, t: float) -> RefSample:
         tau = t - self.t

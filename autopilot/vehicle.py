@@ -18,7 +18,9 @@ GUIDED    15  go to the last guided target at the mission speed, then hold it;
 
 Every mode but AUTO on the scenario's reference flies a path (``autopilot.guidance``) with
 a virtual target that waits for the boat: ``observe`` updates it once per sample with the
-boat's (estimated) position, before the control step samples it. A new path (a mode, a
+boat's (estimated) position, before the control step samples it; with the backstepping
+law (``law``, the law's position gain, set by the autopilot node; not for LOS-PID) the
+target also steers the boat by line of sight (``autopilot.guidance``). A new path (a mode, a
 guided target, a mission or its current item, a speed) starts from the virtual target's
 present position, course and speed, so the reference never jumps nor restarts from rest;
 from the boat's position, heading and surge speed when no path is flown (the scenario's
