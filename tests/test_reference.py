@@ -280,3 +280,36 @@ def test_from_rest_the_target_starts_where_the_update_law_holds_it_for_a_still_b
     for k in range(1, 200):
         target.update(0.05 * k, (0.0, 0.0))
         assert target.s == pytest.approx(start) and target.sd < 1e-12  # (a rounding of U - K_S U / K_S)
+
+
+def _law_gain(distance):
+    """The backstepping law's position gain at its default gains (k11 = k12 = 0.1, delta = 0.5 m)."""
+    return 0.1 + 0.1 / math.sqrt(distance * distance + 0.25)
+
+
+@settings(max_examples=100, deadline=None)
+@given(x=st.floats(-2.0, 2.0), y=st.floats(-2.0, 2.0), psi=st.floats(-math.pi, math.pi), u=st.floats(0.0, 0.4),
+       v=st.floats(-0.2, 0.2), r=st.floats(-0.4, 0.4), steps=st.integers(1, 30))
+def test_line_of_sight_hands_the_law_the_velocity_it_turns_into_psi_d_and_u_d(x, y, psi, u, v, r, steps):
+    """The law's guidance (eq. 12-13, sway term at psi*) on the reference handed gives exactly
+    the target's psi_d and u_d; the position handed is the target's own."""
+    path = legs((0.0, 0.0), [(3.0, 0.0), (3.0, 3.0)], 0.2, 0.5, 0.3)
+    target = Target(path, 0.0, 0.0, 0.6, _law_gain)
+    plain = Target(path, 0.0, 0.0, 0.6)
+    for k in range(1, steps + 1):
+        boat = (x + 0.01 * k, y, psi, u, v, r)
+        target.update(0.1 * k, boat)
+        plain.update(0.1 * k, boat)
+    t = 0.1 * steps
+    xr, yr, xd, yd = target(t)[:4]
+    assert (xr, yr) == plain(t)[:2] and target.s == plain.s  # the path parameter does not depend on the steering
+    if target.blend < 1.0:
+        return
+    bx, by = x + 0.01 * steps, y
+    c = _law_gain(math.hypot(bx - xr, by - yr))
+    ax, ay = xd - c * (bx - xr), yd - c * (by - yr)  # a0 of the law
+    u_c = math.sqrt(max(ax * ax + ay * ay - v * v, 0.0))
+    psi_c = math.atan2(ay, ax) - math.atan2(v, u_c)
+    assert u_c == pytest.approx(target.u_d, abs=1e-9)
+    assert math.remainder(psi_c - target.psi_d, 2.0 * math.pi) == pytest.approx(0.0, abs=1e-9)
+    assert abs(math.remainder(target.psi_d - psi, 2.0 * math.pi)) <= 2.5 + 1e-9  # never more than LOS_MAX_ERR off
