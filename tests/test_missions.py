@@ -22,8 +22,8 @@ def paper():
 def test_a_square_mission_from_a_boat_facing_away_passes_every_corner_in_time(paper):
     fig, track, legs = square(paper, 135)
     assert fig["complete"] and fig["corners_within_radius"]
-    assert fig["time_over_legs_time"] <= 1.3  # measured 1.21 (docs/ground-station.md)
-    assert fig["max_cross_track_m"] <= 0.3  # measured 0.20 after the first leg is captured
+    assert fig["time_over_legs_time"] <= 1.3  # measured 1.19 (docs/ground-station.md)
+    assert fig["max_cross_track_m"] <= 0.3  # measured 0.13 after the first leg is captured
     assert fig["modes"]["AUTO mission"]["samples"] == len(track)
     assert math.dist(track[-1], legs[-1]) < 0.5
 
