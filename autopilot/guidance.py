@@ -64,6 +64,42 @@ RMS starting along the first leg 0.080 m without, 0.050 / 0.022 / 0.024 m at tau
 0.9 s (worst of 8 start headings 0.17 / 0.12 / 0.14 / 0.16 m, set by the start); the boat
 passes the corners closer, 0.37 / 0.41 / 0.45 / 0.49 m at worst (WP_RADIUS 0.5), and at 1.2 s
 it cut them by more than WP_RADIUS. On straight legs it changes nothing.
+
+**Line of sight** (``Target(..., law=c)``, on by default through the vehicle, ``LOS``; not
+for LOS-PID, which has its own). The trajectory-tracking law alone takes its heading from
+``psi* = atan2(a0) - atan2(v, u*)`` with ``u* = sqrt(|a0|^2 - v^2)``: at 0.2 m/s in these
+turns CyberShip II slides outward as fast as it moves ahead (|v| about |a0|), so u* collapses
+(the boat crawled through the corners at 0.06 m/s) and psi* swings with the sway, which the
+yaw moment itself moves. Path following instead (Breivik & Fossen; integral LOS, Borhaug,
+Pavlov & Pettersen): at each sample the target works out the heading and surge it wants,
+
+    psi_d = chi_p - atan((e + sigma e_int) / Delta) - (g beta_f - atan(K kappa_p)),
+    u_d = max(sqrt(U^2 - v_f^2), U / 2),  U = s' + LOS_ALONG e_along,
+
+with chi_p and kappa_p the path's course and curvature at the preview point, e the boat's
+distance to starboard of the path at the target, e_int its integral (only within 0.1 m of the
+path), ``-atan(K kappa)`` the crab angle of a steady turn (K = 0.55 m: v = -K r, measured),
+beta_f the measured crab angle atan2(v, u) less that, low-passed (0.1 s) and taken at g = 0.75
+(the yaw-made sway closes a loop through it; all of it made the heading wobble on cs2-hil),
+v_f the sway low-passed; and hands the law the velocity its guidance turns into exactly
+those, ``a0 = u_d (cos, sin)(psi_d) + v (-sin, cos)(psi_d)``, plus the law's position term
+c(|z_e|) z_e added back (the position handed is the target's, so the logs keep the tracking
+error). The law's eq. (12)-(17) then run unchanged: psi* = psi_d, u* = u_d. The heading error
+is followed continuously and psi_d kept within 2.5 rad of the boat's heading, so a start
+facing away turns one way. Over the last 0.3 m of a path that ends the velocity blends back
+to the path's (the law holds the end point). Measured on 3 m squares from 8 headings
+(``python -m bridge.missions``, lockstep): paper RMS along leg 1 / worst 0.022 / 0.14 -> 0.023
+/ 0.077 m, within 0.03 m from 2 -> 3 of 8 headings (0.030 m from a fourth), max within 0.15 m
+3 -> 7 of 8, time at worst 1.27 -> 1.28x; cs2-hil ``noise-aware-aw`` RMS worst 0.27 -> 0.19 m,
+within 0.10 m 4 -> 6 of 8, max within 0.3 m 4 -> 7 of 8 (docs/ground-station.md). Tried and
+not kept: the crab filtered at 0.3 / 1 s (worse; 1 s lost the boat on cs2-hil), all of the
+measured crab (cs2-hil worst 0.24 m), the crab of the yaw rate modelled instead of the path's
+(-K r: lost the track), slower turns (TURN_RATE_RAD_S 0.25 / 0.2 / 0.15 / 0.1), the speed asked
+scaled by cos(heading error)^n (n = 1, 2, 4, 8: the boat slides at low speed, time to 1.4-2.2x),
+the path's speed lowered off the path, a turn on the spot instead of the start turn (the
+yaw-made sway carries the boat 0.4 m sideways, all counted), the start joining the first leg
+part way along it (lost the boat from 225 deg on cs2-hil), start turns 0.7-2x as wide, a
+longer or shorter lookahead (0.4, 0.7, 0.8 m), a longer preview.
 """
 from __future__ import annotations
 
@@ -84,6 +120,21 @@ K_S = 0.5  # 1/s: along-path gain of the update law; a still boat holds the targ
 REST_M_S = 0.05  # entered slower than this, a target starts from rest: a boat at rest that the waves move, or
 # whose first estimates of velocity are off (cs2-hil: 0.03 m/s surge in the first 0.1 s)
 DT_MAX_S = 0.1  # s: the longest step s is advanced over
+# line-of-sight steering (``Target(..., law=...)``, "Line of sight" above)
+LOS = True  # the vehicle steers its paths by line of sight through the backstepping law
+LOS_LOOKAHEAD_M = 0.5  # lookahead distance Delta: the course turns atan(e / Delta) towards the path
+LOS_INT = 0.2  # sigma of integral LOS: the course turns atan((e + sigma e_int) / Delta)
+LOS_INT_BAND_M = 0.1  # m: e_int integrates only this close to the path (not through a start's swing)
+LOS_INT_MAX_M = 0.2  # m: |sigma e_int| at most this
+LOS_SWAY_K = 0.55  # m: CyberShip II's sway in a steady turn, v = -K r: a crab angle of -atan(K kappa)
+LOS_CRAB_S = 0.1  # s: time constant of the low-passed measured crab angle (less the modelled one)
+LOS_CRAB_GAIN = 0.75  # share of that remainder subtracted from the heading (less gain round the yaw-sway loop)
+LOS_U_MIN_CRAB = 0.05  # m/s: the measured crab angle is atan2(v, max(u, this))
+LOS_ALONG = 0.3  # 1/s: the speed over ground asked is the target's plus this times its lead along the path
+LOS_SURGE_SHARE = 0.5  # the surge asked, sqrt(U^2 - v^2), is at least this share of that speed U
+LOS_MIN_U = 0.01  # m/s: the least speed asked (the law's heading command needs a velocity)
+LOS_MAX_ERR = 2.5  # rad: the heading asked is at most this far from the boat's
+LOS_BLEND_M = 0.3  # m: over the last this much of a path that ends, the law's own tracking takes over
 MIN_LEG_M = 1e-6  # shorter legs (repeated waypoints) are merged
 _STRAIGHT = 1e-6  # rad: turns smaller than this are none
 
@@ -371,9 +422,10 @@ def loiter(start: tuple[float, float], heading: float, radius: float, speed: flo
 class Target:
     """The virtual target on ``path``: s from 0 at time ``t0``, entering at speed ``speed``."""
 
-    __slots__ = ("path", "t", "s", "sd", "sdd", "lead", "preview")
+    __slots__ = ("path", "t", "s", "sd", "sdd", "lead", "preview", "law", "boat", "psi_d", "u_d", "cross",
+                 "beta_f", "vf", "blend", "err", "e_int")
 
-    def __init__(self, path: Path, t0: float, speed: float = 0.0, preview: float = 0.0):
+    def __init__(self, path: Path, t0: float, speed: float = 0.0, preview: float = 0.0, law=None):
         self.path = path
         self.t = float(t0)
         self.s = 0.0
@@ -381,6 +433,13 @@ class Target:
         self.sdd = 0.0
         self.lead = 0.0  # e_along at the last update
         self.preview = max(0.0, float(preview))  # s: the velocity points along the tangent this far ahead
+        self.law = law  # the law's position gain c(|z_e|): line-of-sight steering handed to it (None: off)
+        self.boat = None  # the boat's state at the last update
+        self.psi_d = self.u_d = self.cross = 0.0
+        self.beta_f = self.vf = None  # low-passed crab angle (less the modelled one) and sway
+        self.blend = 0.0
+        self.err = None  # heading asked less the boat's, unwrapped
+        self.e_int = 0.0  # integral of the cross-track error (integral LOS)
         if self.sd < REST_M_S and path.segments:  # from rest: where the update law holds a target for a still boat
             self.sd = 0.0
             self.s = min(path.top_speed / K_S, path.length)
@@ -416,6 +475,57 @@ class Target:
             sd = 0.0
         self.sdd = (sd - self.sd) / dt if dt > 0.0 else 0.0
         self.s, self.sd, self.t = s, sd, t
+        if self.law is not None and len(boat) >= 6:
+            self._steer(dt, boat, x, y, tx, ty)
+
+    def carry(self, old: "Target") -> None:
+        """Go on steering as ``old`` did: its low-passed crab angle and sway, its heading error."""
+        self.beta_f, self.vf, self.err, self.e_int = old.beta_f, old.vf, old.err, old.e_int
+
+    def _steer(self, dt: float, boat, x: float, y: float, tx: float, ty: float) -> None:
+        """The line-of-sight heading psi_d and surge u_d for this sample (module docstring)."""
+        self.boat = boat
+        bx, by, psi, u, v = boat[0], boat[1], boat[2], boat[3], boat[4]
+        p = self.path
+        e = -ty * (bx - x) + tx * (by - y)  # to starboard of the path
+        self.cross = e
+        k_now = p.at(self.s)[4]
+        cx, cy, kp = tx, ty, k_now
+        if self.preview > 0.0 and self.sd > 0.0:
+            cx, cy, kp = p.at(self.s + self.sd * self.preview)[2:5]
+        delta = LOS_LOOKAHEAD_M
+        if LOS_INT > 0.0 and dt > 0.0 and abs(e) < LOS_INT_BAND_M:  # integral LOS: the steady crab left over
+            ei = self.e_int + dt * self.sd * delta * e / ((e + LOS_INT * self.e_int) ** 2 + delta * delta)
+            self.e_int = min(max(ei, -LOS_INT_MAX_M / LOS_INT), LOS_INT_MAX_M / LOS_INT)
+        chi = math.atan2(cy, cx) - math.atan((e + LOS_INT * self.e_int) / delta)
+        dist = math.hypot(x - bx, y - by)
+        chase = dist > p.leash  # beyond its leash the target waits: the boat makes for it (pure pursuit)
+        if chase:
+            chi = math.atan2(y - by, x - bx)
+        if self.beta_f is None:
+            self.beta_f = 0.0
+        beta_now = math.atan2(v, max(u, LOS_U_MIN_CRAB)) + math.atan(LOS_SWAY_K * k_now)  # less the modelled
+        if dt > 0.0:
+            self.beta_f += (1.0 - math.exp(-dt / LOS_CRAB_S)) * (beta_now - self.beta_f)
+        beta = LOS_CRAB_GAIN * self.beta_f - math.atan(LOS_SWAY_K * kp)
+        psi_d = chi - beta
+        # the heading error followed continuously (a turn keeps its direction through +-pi) and
+        # the heading asked at most LOS_MAX_ERR from the boat's, so the law's wrapped error keeps its sign
+        raw = psi_d - psi
+        ref = 0.0 if self.err is None else self.err
+        self.err = err = ref + (raw - ref + math.pi) % (2.0 * math.pi) - math.pi
+        self.psi_d = psi + min(max(err, -LOS_MAX_ERR), LOS_MAX_ERR)
+        if self.vf is None:
+            self.vf = v
+        elif dt > 0.0:
+            self.vf += (1.0 - math.exp(-dt / LOS_CRAB_S)) * (v - self.vf)
+        ground = max(LOS_MIN_U, self.sd + LOS_ALONG * self.lead)  # the speed over ground asked
+        if chase:
+            ground = max(LOS_MIN_U, min(p.top_speed, LOS_ALONG * dist))
+
+        self.u_d = max(math.sqrt(max(ground * ground - self.vf * self.vf, 0.0)), LOS_SURGE_SHARE * ground)
+        self.blend = 1.0 if p.periodic else min(1.0, max(0.0, (p.length - self.s) / LOS_BLEND_M))
+
 
     def __call__(self, t: float) -> RefSample:
         tau = t - self.t
@@ -427,7 +537,18 @@ class Target:
         if self.preview > 0.0 and sd > 0.0:  # the course preview: tangent and curvature further on
             tx, ty, k = self.path.at(s + sd * self.preview)[2:]
         k2 = k * sd * sd  # p_d'' s'^2: curvature times the normal (-T_y, T_x)
-        return x, y, tx * sd, ty * sd, tx * sdd - ty * k2, ty * sdd + tx * k2
+        xd, yd = tx * sd, ty * sd
+        if self.boat is not None and tau <= 0.0 and self.blend > 0.0:
+            # the velocity the law turns into psi* = psi_d, u* = u_d: a0 = u_d e(psi_d) + v n(psi_d),
+            # and its position term c z_e added back
+            b = self.boat
+            c, sn = math.cos(self.psi_d), math.sin(self.psi_d)
+            ax, ay = self.u_d * c - b[4] * sn, self.u_d * sn + b[4] * c
+            ex, ey = b[0] - x, b[1] - y
+            g = self.law(math.hypot(ex, ey))
+            w = self.blend
+            xd, yd = w * (ax + g * ex) + (1.0 - w) * xd, w * (ay + g * ey) + (1.0 - w) * yd
+        return x, y, xd, yd, tx * sdd - ty * k2, ty * sdd + tx * k2
 
     def course(self) -> tuple[float, float, float]:
         """(x, y, course) of the target now, and its speed is ``sd``."""

@@ -18,7 +18,9 @@ GUIDED    15  go to the last guided target at the mission speed, then hold it;
 
 Every mode but AUTO on the scenario's reference flies a path (``autopilot.guidance``) with
 a virtual target that waits for the boat: ``observe`` updates it once per sample with the
-boat's (estimated) position, before the control step samples it. A new path (a mode, a
+boat's (estimated) position, before the control step samples it; with the backstepping
+law (``law``, the law's position gain, set by the autopilot node; not for LOS-PID) the
+target also steers the boat by line of sight (``autopilot.guidance``). A new path (a mode, a
 guided target, a mission or its current item, a speed) starts from the virtual target's
 present position, course and speed, so the reference never jumps nor restarts from rest;
 from the boat's position, heading and surge speed when no path is flown (the scenario's
@@ -46,6 +48,7 @@ from typing import Callable, Sequence
 
 from autopilot.battery import Battery
 from autopilot.fence import Fence
+from autopilot import guidance
 from autopilot.guidance import Target, legs, loiter, stop
 from autopilot.modes import AUTO, GUIDED, HOLD, LOITER, MANUAL, MODE_NAMES, RTL  # noqa: F401  (the vehicle's modes, kept in a leaf)
 from autopilot.params import VehicleParams
@@ -101,6 +104,7 @@ class Vehicle:
         self.failsafe = False  # telemetry from the plant lost (set by msv-autopilot)
         self.notices: deque[tuple[int, str]] = deque(maxlen=32)
         self._engage_pending = mode != AUTO
+        self.law = None  # the trajectory-tracking law's position gain c(|z_e|): paths are steered by line of sight
 
     @property
     def settings(self) -> VehicleParams:
@@ -373,4 +377,7 @@ class Vehicle:
             self.loiter_point = path.point
         else:  # HOLD, GUIDED without target, MANUAL (the controller does not run)
             path = stop(here, course, speed)
-        self.reference = Target(path, self.t, speed, s.wp_preview)
+        old = self.reference
+        self.reference = Target(path, self.t, speed, s.wp_preview, self.law if guidance.LOS else None)
+        if isinstance(old, Target):  # the line-of-sight steering goes on as it was (its crab angle, its turn)
+            self.reference.carry(old)
