@@ -200,6 +200,13 @@ def _dot(W, S, nb, n, shift):
     return acc
 
 
+@kernel(signature="float64(float64[::1], float64)", inline=True)
+def position_gain(K, e2):
+    """eq. (12)'s gain c(|z_e|) = k11 + k12 / sqrt(|z_e|^2 + delta^2), for ``e2`` = |z_e|^2 (the law's,
+    and what guidance's line-of-sight steering inverts)."""
+    return K[K11] + K[K12] / math.sqrt(e2 + K[D2])
+
+
 @kernel
 def law(K, N, st, W_u, W_r, S, sig, xr, yr, xe, ye, psi, u, v, r, xdr, ydr, dt, held_u, held_r, tau_u, tau_r):
     """One sample of eq. (9)-(19) for one boat (see the module docstring): constants ``K``,
@@ -208,7 +215,7 @@ def law(K, N, st, W_u, W_r, S, sig, xr, yr, xe, ye, psi, u, v, r, xdr, ydr, dt, 
     ``dt`` in [0, dt_max]; ``tau_u``, ``tau_r``: the actuator model's force over the last
     interval (the -aw variants, ``K[KX_U] > 0``), else unused."""
     # --- guidance, eq. (12)-(13)
-    c = K[K11] + K[K12] / math.sqrt(xe * xe + ye * ye + K[D2])
+    c = position_gain(K, xe * xe + ye * ye)
     alpha_eps = K[ALPHA_EPS]
     if K[CRAB] != 0.0:
         # sway term evaluated at psi* instead of psi: alpha + v g_v(psi*) = a0, solved

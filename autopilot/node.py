@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 
+from autopilot.backstepping import position_gain
 from autopilot.estimator import Estimator
 from autopilot.parameters import ParameterTable
 from autopilot.reference import reference_from
@@ -191,9 +192,8 @@ class AutopilotNode:
         return self._answer(tel_usec, out)
 
     def _law_gain(self, distance: float) -> float | None:
-        """The backstepping law's position gain c = k11 + k12 / sqrt(|z_e|^2 + delta^2) (eq. 12)."""
-        g = self.autopilot.controller.gains
-        return g.k11 + g.k12 / math.sqrt(distance * distance + g.delta * g.delta)
+        """The backstepping law's position gain c(|z_e|) (eq. 12) at ``distance``, with its present gains."""
+        return position_gain(self.autopilot.controller.arrays.constants, distance * distance)
 
     def _applied(self, held: tuple[float, float]) -> tuple[float, float]:
         """What the thrusters delivered since the last sample, as a fraction (-1..1) of the
