@@ -72,20 +72,11 @@ def exit_on_signals(normal_end: tuple[int, ...] = ()) -> None:
         signal.signal(sig, stop)
 
 
-def event_on_signals(wake=None) -> threading.Event:
-    """An Event that SIGTERM, SIGINT and SIGHUP set, for a process that stops by waiting on it.
-    `wake`, if given, is called after it is set (in the handler: it must be reentrant, such as
-    a SimpleQueue's put): for a loop blocked on a queue to look at the Event now rather than at
-    its next timeout."""
+def event_on_signals() -> threading.Event:
+    """An Event that SIGTERM, SIGINT and SIGHUP set, for a process that stops by waiting on it."""
     stop = threading.Event()
-
-    def handler(*_):
-        stop.set()
-        if wake is not None:
-            wake()
-
     for sig in STOP_SIGNALS:
-        signal.signal(sig, handler)
+        signal.signal(sig, lambda *_: stop.set())
     return stop
 
 

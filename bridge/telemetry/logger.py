@@ -346,8 +346,8 @@ def main(argv: list[str] | None = None) -> int:
     except (zenoh.ZError, ConfigError) as exc:
         print(f"msv-log: {exc}", file=sys.stderr)
         return 2
+    stopping = event_on_signals()
     inbox: queue.SimpleQueue = queue.SimpleQueue()
-    stopping = event_on_signals(wake=lambda: inbox.put(None))  # a stop ends the loop's wait on the inbox
 
     def arrived(s: zenoh.Sample) -> None:  # zenoh's thread: queue and return
         inbox.put((str(s.key_expr), str(s.encoding), s.payload.to_bytes(), time.time_ns()))
@@ -380,9 +380,7 @@ def main(argv: list[str] | None = None) -> int:
         for s in subs:
             s.undeclare()
         while not inbox.empty():
-            item = inbox.get()
-            if item is not None:  # not a stop's wake-up
-                log.write(*item)
+            log.write(*inbox.get())
         summary = log.close()
         print("SUMMARY " + json.dumps(summary), flush=True)
     finally:

@@ -42,7 +42,6 @@ from bridge.telemetry.session import (DEFAULT_PREFIX, add_options, concrete_key,
 JSON = zenoh.Encoding.APPLICATION_JSON
 RAW = zenoh.Encoding.APPLICATION_OCTET_STREAM
 STATS_PERIOD_S = 1.0
-STOP_POLL_S = 0.05  # how long a stop signal waits for the loops to see it (nothing arriving)
 
 
 _to_json = json.JSONEncoder(allow_nan=False).encode  # made once: json.dumps builds one per call
@@ -195,7 +194,7 @@ class TelemetryBridge:
 def receive(sock: socket.socket, queue: DropOldestQueue, stopping: threading.Event) -> None:
     """The receive thread: datagrams, stamped with the wall clock, into the queue; once
     stopping, what the socket still holds too."""
-    sock.settimeout(STOP_POLL_S)
+    sock.settimeout(0.2)
     while not stopping.is_set():
         try:
             data = sock.recv(65535)
@@ -299,8 +298,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"LOGGERS {n}", flush=True)
         next_stats = time.monotonic() + STATS_PERIOD_S
         while not stopping.is_set():
-            # at most STOP_POLL_S: a stop (the Event) is seen that soon even with nothing arriving
-            for t_wall, datagram in queue.take_all(min(STOP_POLL_S, max(0.0, next_stats - time.monotonic()))):
+            for t_wall, datagram in queue.take_all(max(0.0, next_stats - time.monotonic())):
                 bridge.publish(t_wall, datagram)
             if time.monotonic() >= next_stats:
                 bridge.put_stats(queue)
