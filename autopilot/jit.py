@@ -28,7 +28,6 @@ from __future__ import annotations
 import gc
 import hashlib
 import os
-import sys
 
 _KERNELS: list["Kernel"] = []
 _JITABLE: list = []
@@ -101,7 +100,7 @@ def _stamp(files: dict[str, bytes]) -> str:
     return digest.hexdigest()
 
 
-def _stamp_every_kernel_file(numba) -> None:
+def _stamp_every_kernel_file() -> None:
     """Put a cache locator first that stamps a kernel's cache with all the kernel files."""
     from numba.core import caching
 
@@ -121,13 +120,8 @@ def _stamp_every_kernel_file(numba) -> None:
     caching.CacheImpl._locator_classes.insert(0, KernelFiles)
 
 
-def _register(numba, fn, inline: bool) -> None:
-    import warnings
-
-    from numba.core.errors import NumbaIRAssumptionWarning
+def _register(fn, inline: bool) -> None:
     from numba.extending import register_jitable
-    # the inliner's SSA check is pedantic about names it renames
-    warnings.filterwarnings("ignore", category=NumbaIRAssumptionWarning)
     register_jitable(inline="always" if inline else "never")(fn)
 
 
@@ -136,7 +130,7 @@ def jitable(fn, *, inline: bool = False):
     into them when they compile (``inline`` as for ``kernel``). Returns ``fn`` itself."""
     _JITABLE.append((fn, inline))
     if _started:
-        _register(sys.modules["numba"], fn, inline)
+        _register(fn, inline)
     return fn
 
 
@@ -145,9 +139,14 @@ def _compile_all() -> None:
     numba = _start_numba()
     if not _started:
         _started = True
-        _stamp_every_kernel_file(numba)
+        import warnings
+
+        from numba.core.errors import NumbaIRAssumptionWarning
+        # the inliner's SSA check is pedantic about the names it renames
+        warnings.filterwarnings("ignore", category=NumbaIRAssumptionWarning)
+        _stamp_every_kernel_file()
         for fn, inline in _JITABLE:
-            _register(numba, fn, inline)
+            _register(fn, inline)
 
     for k in _KERNELS:
         if k.compiled is None:

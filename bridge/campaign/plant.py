@@ -1,6 +1,7 @@
 """Many CyberShip II plants stepped at once: each boat is the plant its single run builds
 (`plant_sim.node.build_plant`), and the plant core's own functions (`plant_sim.dynamics.rk4_step`,
-`plant_sim.disturbance.sines`, `plant_sim.saturation.erf_saturation`, plain Python) are
+`plant_sim.disturbance.sines`, `plant_sim.thrusters.thruster_step`,
+`plant_sim.saturation.erf_saturation`, plain Python) are
 compiled into one loop over boats (`autopilot.jit.jitable`).
 
 Each boat keeps its own model constants, current, bounds, initial state, disturbance and
