@@ -6,7 +6,9 @@ PR_SET_PDEATHSIG), and exits at once if the launcher is already gone.
 
 A program's loop: the first SIGTERM, SIGINT or SIGHUP raises SystemExit, so the `finally`
 blocks write the records; any later one is ignored, so that a second signal cannot cut
-the writing short. The exit status is 128 + the signal's number (130 for SIGINT), or 0
+the writing short; a signal inside a `WHOLE` block stops the process at the block's end
+(a datagram the link has sent is counted before the process stops). The exit status is
+128 + the signal's number (130 for SIGINT), or 0
 for a signal that is the program's normal end (`normal_end`: SIGTERM for the services
 the launcher stops). `finishing()` ignores them all from then on (work done, records
 being written). Processes whose work runs in threads (zenoh callbacks) wait on an Event
@@ -61,12 +63,41 @@ def finishing() -> None:
         signal.signal(sig, _ignore)
 
 
+class _Whole:
+    """``with WHOLE:`` a block that a stop signal must not cut in two (a datagram sent and
+    its count): a stop that arrives inside it is held, and the block's end stops the
+    process. Cheap (no system call): the signal handler itself looks at ``depth``."""
+
+    __slots__ = ("depth", "held")
+
+    def __init__(self):
+        self.depth = 0
+        self.held: int | None = None  # the exit status of a stop held for the block's end
+
+    def __enter__(self) -> None:
+        self.depth += 1
+
+    def __exit__(self, *_) -> None:
+        self.depth -= 1
+        if self.depth == 0 and self.held is not None:
+            status, self.held = self.held, None
+            sys.exit(status)
+
+
+WHOLE = _Whole()
+
+
 def exit_on_signals(normal_end: tuple[int, ...] = ()) -> None:
     """Stop this process cleanly on its first SIGTERM, SIGINT or SIGHUP: SystemExit with
-    status 0 for a signal in `normal_end`, else 128 + its number."""
+    status 0 for a signal in `normal_end`, else 128 + its number; inside a ``WHOLE`` block,
+    at the block's end."""
     def stop(signum, _frame):
         finishing()
-        sys.exit(0 if signum in normal_end else 128 + signum)
+        status = 0 if signum in normal_end else 128 + signum
+        if WHOLE.depth:
+            WHOLE.held = status
+            return
+        sys.exit(status)
 
     for sig in STOP_SIGNALS:
         signal.signal(sig, stop)

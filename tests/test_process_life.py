@@ -231,3 +231,31 @@ def test_ctrl_c_while_starting_gives_one_line_and_130(tmp_path, library):
     assert not (out / "figures").exists()
     assert not (out / "metrics.json").exists() or json.loads((out / "metrics.json").read_text())["complete"] is False
     assert not mentioning(out)  # nothing it might have started is left
+
+
+_WHOLE_CHILD = """
+import os, signal
+from bridge.link.transport import UdpLink
+from bridge.stopping import WHOLE, exit_on_signals
+exit_on_signals(normal_end=(signal.SIGTERM,))
+peer = UdpLink()
+link = UdpLink(peer_port=peer.port)
+try:
+    with WHOLE:
+        os.kill(os.getpid(), signal.SIGTERM)  # handled at the next bytecode: inside the block
+        link.send(bytes(20))  # a datagram sent inside is counted before the stop
+        print("inside", link.counters.tx_datagrams, peer.recv(5.0) is not None, flush=True)
+    print("after the block", flush=True)
+finally:
+    print("stopped with", link.counters.tx_datagrams, flush=True)
+"""
+
+
+def test_a_stop_signal_inside_a_whole_block_stops_at_its_end():
+    """bridge.stopping.WHOLE: a SIGTERM that arrives while a datagram is being sent and counted
+    (UdpLink.send) stops the process after the count, never between the send and its count
+    (which the peer's count would then exceed); outside a block it stops at once."""
+    done = subprocess.run([sys.executable, "-c", _WHOLE_CHILD], capture_output=True, text=True, timeout=60,
+                          env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)})
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.splitlines() == ["inside 1 True", "stopped with 1"], done.stdout

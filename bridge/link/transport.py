@@ -19,6 +19,7 @@ from pathlib import Path
 
 from bridge.link.wire import (MSG_GNSS, MSG_HEARTBEAT, MSG_ODOMETRY, MSG_SENSORS, MSG_SETPOINT, MSG_STEP_ACK,
                                PLANT_COMPONENT, TAP_LINK_ID, Codec)
+from bridge.stopping import WHOLE
 
 LOOPBACK = "127.0.0.1"
 KINDS = {MSG_ODOMETRY: "telemetry", MSG_SENSORS: "telemetry", MSG_GNSS: "gnss", MSG_SETPOINT: "setpoint",
@@ -224,11 +225,12 @@ class UdpLink(CountedLink):
     def send(self, datagram: bytes) -> None:
         if self.peer is None:
             return
-        try:
-            self.sock.send(datagram)
-        except OSError:  # peer gone (ICMP port unreachable): the watchdogs notice, the link goes on
-            return
-        self._note_sent(datagram)
+        with WHOLE:  # a stop signal waits until the datagram sent is counted (the peer counts it too)
+            try:
+                self.sock.send(datagram)
+            except OSError:  # peer gone (ICMP port unreachable): the watchdogs notice, the link goes on
+                return
+            self._note_sent(datagram)
 
     def recv(self, timeout: float) -> bytes | None:
         """One datagram, waiting at most `timeout` seconds (0: poll)."""
