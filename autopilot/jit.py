@@ -13,6 +13,15 @@ does not pay numba's import (a few tenths of a second). On that first call every
 becomes a numba dispatcher and each module's global names of kernels are rebound to the
 dispatchers, so that kernels calling kernels compile as one program.
 
+Kernels are compiled without numba's reference counting of arrays (``_nrt=False``): a
+kernel allocates no array and keeps none beyond its call (it reads and writes the arrays its
+caller passes, which the caller holds), so counting the references of every array view a
+kernel makes or passes on (an atomic increment and decrement each) did nothing but cost:
+over 1,000 boats of a campaign's batch the controller took 1.29 us a boat-step with it
+and 0.69 us without, the plant's RK4 0.57 and 0.36 us, and a single in-process run is
+about 18 % faster (docs/architecture.md). A kernel that needs an array of its own fails to
+compile, with numba's message.
+
 ``jitable(fn)`` lets kernels call a plain-Python function of a package that must not import
 numba (the plant core's RK4, `bridge.campaign.plant`): numba compiles it into the kernels
 that call it, and Python calls it as it is.
@@ -150,7 +159,8 @@ def _compile_all() -> None:
 
     for k in _KERNELS:
         if k.compiled is None:
-            options = dict(cache=True, nogil=True, inline="always" if k.inline else "never")
+            options = dict(cache=True, nogil=True, _nrt=False,  # no reference counting: module docstring
+                           inline="always" if k.inline else "never")
             k.compiled = (numba.njit(k.signature, **options) if k.signature else numba.njit(**options))(k.fn)
     for k in _KERNELS:
         names = k.fn.__globals__

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from autopilot.reference import REFERENCES, reference_from
+from autopilot.reference import REFERENCES, reference_at, reference_from
 from autopilot.variants import VARIANTS
 from bridge.campaign import single, spec
 from bridge.campaign.engine import simulate
@@ -129,10 +129,9 @@ def test_batch_references_equal_the_core(rng=np.random.default_rng(5)):
     assert {s["kind"] for s in specs} == set(REFERENCES)
     batch = BatchReference(specs)
     for t in rng.uniform(0.0, 500.0, 50):
-        got = batch(float(t))
         for i, s in enumerate(specs):
-            want = reference_from(s)(float(t))[:4]
-            assert tuple(float(g[i]) for g in got) == want
+            got = reference_at(batch.codes[i], batch.params[i], float(t))
+            assert got == reference_from(s)(float(t))
 
 
 def _thrusters_campaign(tmp_path):

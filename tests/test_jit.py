@@ -30,3 +30,17 @@ def test_the_stamp_changes_with_any_of_its_files():
         edited = dict(files)
         edited[path] = files[path] + b"\n# an edit\n"
         assert jit._stamp(edited) != stamp, path
+
+
+def test_kernels_run_without_reference_counting():
+    """Every kernel is compiled with numba's reference counting off (the module docstring):
+    the batch engine's loop and the single run's law both run in that form."""
+    import numpy as np
+
+    from autopilot.rbf import gaussians
+    out = np.zeros(3)
+    gaussians(np.array([0.0, 1.0, 2.0]), 1.0, 1.0, out, 0)  # any call compiles them all
+    assert out[1] == 1.0 and out[0] == out[2] == float(np.exp(-1.0))
+    assert jit._KERNELS and all(k.compiled is not None for k in jit._KERNELS)
+    for k in jit._KERNELS:
+        assert k.compiled.targetoptions.get("_nrt") is False, k.__name__

@@ -1,7 +1,7 @@
 """Every controller variant over many boats: the autopilot core's own compiled kernels
 (`autopilot.backstepping.law`, `autopilot.actuator_model.actuators_applied`,
 `autopilot.los_pid.los_pid_law`, `autopilot.trigger.dynamic_decide`, `noise_aware_decide` and
-`static_decide`) run in one compiled loop over boats.
+`static_decide`) run for each boat in the campaign engine's compiled loop (``control``).
 
 Each boat's controller and triggers are built as its single run builds them
 (`autopilot.node.build_autopilot`) and their arrays stacked into rows, one row per boat; nothing here is an
@@ -23,7 +23,6 @@ from autopilot.jit import kernel
 from autopilot.los_pid import PSI_E as LOS_PSI_E, LosPid, los_pid_law
 from autopilot.trigger import DYNAMIC, NOISE_AWARE, STATIC, dynamic_decide, noise_aware_decide, static_decide
 from autopilot.node import build_autopilot
-from autopilot.variants import sample_interval
 from bridge.scenario import Scenario
 
 
@@ -51,26 +50,20 @@ def _triggers(kind, PU, SU, PR, SR, i, ou, orr, hu, hr, t, dt, fu, fr):
 
 
 @kernel
-def _step_backstepping(K, N, ST, WU, WR, S, AP, AS, SIG, x, y, psi, u, v, r, ref, dt, hu, hr,
-                       kind, PU, SU, PR, SR, t, fu, fr):
-    aw = AP.shape[0] > 0  # the -aw variants: the actuator model of each boat (rows surge, yaw)
-    for i in range(x.shape[0]):
-        xr, yr = ref[0, i], ref[1, i]
+def control(i, t, dt, x, y, psi, u, v, r, xr, yr, xdr, ydr, los, P, PST, K, N, ST, WU, WR, S, AP, AS, SIG,
+            hu, hr, kind, PU, SU, PR, SR, fu, fr):
+    """One sample of boat ``i``'s controller and triggers on its telemetry (x .. r) and reference
+    (xr, yr, xdr, ydr); the arguments after ``ydr`` are ``BatchAutopilot.arrays``. Writes the
+    channels that fired into ``fu``, ``fr`` and the held commands into ``hu``, ``hr``."""
+    if los:
+        ou, orr, _ = los_pid_law(P[i], PST[i], SIG[i], xr, yr, x - xr, y - yr, psi, u, v, r, xdr, ydr, dt)
+    else:
         tau_u = tau_r = 0.0
-        if aw and dt > 0.0:
+        if AP.shape[0] > 0 and dt > 0.0:  # the -aw variants: the actuator model of each boat (rows surge, yaw)
             tau_u, tau_r = actuators_applied(AP[i], AS[i], hu[i], hr[i], dt)
-        ou, orr = law(K[i], N[i], ST[i], WU[i], WR[i], S[i], SIG[i], xr, yr, x[i] - xr, y[i] - yr, psi[i], u[i],
-                      v[i], r[i], ref[2, i], ref[3, i], dt, hu[i], hr[i], tau_u, tau_r)
-        _triggers(kind, PU, SU, PR, SR, i, ou, orr, hu, hr, t, dt, fu, fr)
-
-
-@kernel
-def _step_los_pid(P, ST, SIG, x, y, psi, u, v, r, ref, dt, hu, hr, kind, PU, SU, PR, SR, t, fu, fr):
-    for i in range(x.shape[0]):
-        xr, yr = ref[0, i], ref[1, i]
-        ou, orr, _ = los_pid_law(P[i], ST[i], SIG[i], xr, yr, x[i] - xr, y[i] - yr, psi[i], u[i], v[i], r[i],
-                                 ref[2, i], ref[3, i], dt)
-        _triggers(kind, PU, SU, PR, SR, i, ou, orr, hu, hr, t, dt, fu, fr)
+        ou, orr = law(K[i], N[i], ST[i], WU[i], WR[i], S[i], SIG[i], xr, yr, x - xr, y - yr, psi, u, v, r,
+                      xdr, ydr, dt, hu[i], hr[i], tau_u, tau_r)
+    _triggers(kind, PU, SU, PR, SR, i, ou, orr, hu, hr, t, dt, fu, fr)
 
 
 def _rows(arrays: Sequence[np.ndarray], name: str) -> np.ndarray:
@@ -81,50 +74,36 @@ def _rows(arrays: Sequence[np.ndarray], name: str) -> np.ndarray:
 
 
 class BatchAutopilot:
-    """``autopilot.variants.Autopilot`` over many boats: ``step(t, state, ref) -> (fired_u, fired_r)``;
-    ``held_u``, ``held_r`` are the commands the actuators hold after the step, ``psi_e`` the
-    heading errors of the step."""
+    """``autopilot.variants.Autopilot`` over many boats, as the rows ``arrays`` that the engine's
+    compiled loop steps each boat with (``control``): ``held_u``, ``held_r`` the commands the
+    actuators hold, ``fired_u``, ``fired_r`` the channels that fired at the boat's last sample,
+    ``psi_e_column`` the column of the signals holding the heading error."""
 
     def __init__(self, scenarios: Sequence[Scenario], variant: str):
         aps = [build_autopilot(s, variant) for s in scenarios]  # what a single run builds
-        self.kind = aps[0].trigger_u.code
-        self.triggers = tuple(np.stack([getattr(getattr(a, name), part) for a in aps])
-                              for name in ("trigger_u", "trigger_r") for part in ("constants", "state"))
-        self.los_pid = isinstance(aps[0].controller, LosPid)
-        if self.los_pid:
-            self.law = (np.stack([a.controller.constants for a in aps]), np.stack([a.controller.state for a in aps]))
-            self.sig = np.stack([a.controller.sig for a in aps])
+        n = len(scenarios)
+        kind = aps[0].trigger_u.code
+        triggers = tuple(np.stack([getattr(getattr(a, name), part) for a in aps])
+                         for name in ("trigger_u", "trigger_r") for part in ("constants", "state"))
+        los = isinstance(aps[0].controller, LosPid)
+        empty = np.zeros((0, 0))
+        if los:
+            pid = (np.stack([a.controller.constants for a in aps]), np.stack([a.controller.state for a in aps]))
+            backstepping = (empty,) * 6 + (np.zeros((0, 2, 10)), np.zeros((0, 2, 6)))
+            sig = np.stack([a.controller.sig for a in aps])
         else:
             arrays = [a.controller.arrays for a in aps]
             models = [a.controller.actuator_model for a in aps if a.controller.actuator_model is not None]
-            self.law = tuple(_rows([getattr(a, name) for a in arrays], "rbf")
-                             for name in ("constants", "grid", "state", "W_u", "W_r", "scratch")) \
+            pid = (empty, empty)
+            backstepping = tuple(_rows([getattr(a, name) for a in arrays], "rbf")
+                                 for name in ("constants", "grid", "state", "W_u", "W_r", "scratch")) \
                 + ((np.stack([m.constants for m in models]), np.stack([m.state for m in models])) if models
                    else (np.zeros((0, 2, 10)), np.zeros((0, 2, 6))))
-            self.sig = np.stack([a.signals for a in arrays])
-        n = len(scenarios)
+            sig = np.stack([a.signals for a in arrays])
+        self.psi_e_column = LOS_PSI_E if los else PSI_E
         self.held_u = np.zeros(n)
         self.held_r = np.zeros(n)
         self.fired_u = np.zeros(n, dtype=np.bool_)
         self.fired_r = np.zeros(n, dtype=np.bool_)
-        self._t_prev = None
-
-    @property
-    def psi_e(self) -> np.ndarray:
-        return self.sig[:, LOS_PSI_E if self.los_pid else PSI_E]
-
-    def step(self, t: float, state: np.ndarray, ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """One sample of every boat: ``state`` rows x, y, psi, u, v, r and ``ref`` rows x_r, y_r,
-        xd_r, yd_r (float arrays, one column per boat). Returns the channels that fired (arrays
-        the next step overwrites)."""
-        dt = sample_interval(self._t_prev, t)
-        self._t_prev = t
-        x, y, psi, u, v, r = state
-        fu, fr = self.fired_u, self.fired_r
-        args = (x, y, psi, u, v, r, ref, float(dt), self.held_u, self.held_r, self.kind, *self.triggers,
-                float(t), fu, fr)
-        if self.los_pid:
-            _step_los_pid(*self.law, self.sig, *args)
-        else:
-            _step_backstepping(*self.law, self.sig, *args)
-        return fu, fr
+        self.arrays = (los, *pid, *backstepping, sig, self.held_u, self.held_r, kind, *triggers,
+                       self.fired_u, self.fired_r)

@@ -5,7 +5,9 @@ pose and body rates, the heading through a float32 quaternion, the clock in inte
 microseconds), run the autopilot on it, and on a transmission apply the set-point as the
 wire carries it (``phi / S`` clipped to +-1 in float32, times S); then integrate
 ``sensor_every`` RK4 steps with the command held. The metrics of `bridge.results.metrics`
-are accumulated on the way (no time series is kept: memory stays a few kB per boat).
+are accumulated on the way (no time series is kept: memory stays a few kB per boat). It is
+one compiled loop (``_fly``) that flies each boat a chunk of samples before the next: boats
+are independent, so the order changes nothing but the cache.
 
 A boat whose telemetry leaves the wire's limits (`bridge.link.wire.TELEMETRY_LIMITS`) or
 stops being finite is marked ``diverged``: a single run would refuse that telemetry; the
@@ -20,10 +22,12 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from bridge.campaign.control import BatchAutopilot
-from bridge.campaign.plant import BatchPlant
+from bridge.campaign.control import BatchAutopilot, control
+from bridge.campaign.plant import BatchPlant, advance
 from bridge.campaign.reference import BatchReference
 from autopilot.jit import kernel
+from autopilot.reference import reference_at
+from autopilot.variants import sample_interval
 from bridge.link.wire import TELEMETRY_LIMITS, phi_scale, usec
 from bridge.results import SATURATED_SHARE
 from bridge.scenario import Scenario
@@ -55,87 +59,118 @@ def refusal(scenarios: Sequence[Scenario]) -> str | None:
     return None
 
 
-@kernel
-def _observe(X, tau, bounds, ref, after, limits, sat_share, meas, acc, diverged):
-    """One sample of every boat before its controller runs: the plant's record (the saturated
+@kernel(inline=True)
+def _observe(i, X, tau, bounds, xr, yr, after, limits, sat_share, acc, diverged):
+    """Boat ``i`` at one sample, before its controller runs: the plant's record (the saturated
     share, the largest |tau|, the tracking error, into ``acc`` rows MAX_TAU_U, MAX_TAU_R,
-    SATURATED, SUM_E2, MAX_E, ERR), and the telemetry as the wire carries it into ``meas``
+    SATURATED, SUM_E2, MAX_E, ERR), and its telemetry as the wire carries it, returned
     (float32 pose and body rates, the heading through a float32 quaternion); ``diverged`` marks
     a boat whose telemetry leaves the wire's limits or is not finite."""
-    for i in range(X.shape[0]):
-        x, y, psi, u, v, r = X[i]
-        tu, tr = tau[i, 0], tau[i, 1]
-        acc[MAX_TAU_U, i] = max(acc[MAX_TAU_U, i], abs(tu))
-        acc[MAX_TAU_R, i] = max(acc[MAX_TAU_R, i], abs(tr))
-        share_u = tu / bounds[i, 1] if tu >= 0.0 else tu / bounds[i, 0]
-        share_r = tr / bounds[i, 3] if tr >= 0.0 else tr / bounds[i, 2]
-        if share_u >= sat_share or share_r >= sat_share:
-            acc[SATURATED, i] += 1.0
-        err = math.hypot(x - ref[0, i], y - ref[1, i])  # bridge.results.position_error
-        acc[ERR, i] = err
-        if after:
-            acc[SUM_E2, i] += err * err
-            m = acc[MAX_E, i]
-            if err > m or err != err:  # np.maximum: NaN wins
-                acc[MAX_E, i] = err
-        q0 = np.float64(np.float32(math.cos(0.5 * psi)))
-        q3 = np.float64(np.float32(math.sin(0.5 * psi)))
-        meas[0, i] = np.float64(np.float32(x))
-        meas[1, i] = np.float64(np.float32(y))
-        meas[2, i] = 2.0 * math.atan2(q3, q0)
-        meas[3, i] = np.float64(np.float32(u))
-        meas[4, i] = np.float64(np.float32(v))
-        meas[5, i] = np.float64(np.float32(r))
-        for j in range(6):
-            if not abs(meas[j, i]) <= limits[j]:
-                diverged[i] = True
+    x, y, psi, u, v, r = X[i]
+    tu, tr = tau[i, 0], tau[i, 1]
+    acc[MAX_TAU_U, i] = max(acc[MAX_TAU_U, i], abs(tu))
+    acc[MAX_TAU_R, i] = max(acc[MAX_TAU_R, i], abs(tr))
+    share_u = tu / bounds[i, 1] if tu >= 0.0 else tu / bounds[i, 0]
+    share_r = tr / bounds[i, 3] if tr >= 0.0 else tr / bounds[i, 2]
+    if share_u >= sat_share or share_r >= sat_share:
+        acc[SATURATED, i] += 1.0
+    err = math.hypot(x - xr, y - yr)  # bridge.results.position_error
+    acc[ERR, i] = err
+    if after:
+        acc[SUM_E2, i] += err * err
+        m = acc[MAX_E, i]
+        if err > m or err != err:  # np.maximum: NaN wins
+            acc[MAX_E, i] = err
+    q0 = np.float64(np.float32(math.cos(0.5 * psi)))
+    q3 = np.float64(np.float32(math.sin(0.5 * psi)))
+    meas = (np.float64(np.float32(x)), np.float64(np.float32(y)), 2.0 * math.atan2(q3, q0),
+            np.float64(np.float32(u)), np.float64(np.float32(v)), np.float64(np.float32(r)))
+    for j in range(6):
+        if not abs(meas[j]) <= limits[j]:
+            diverged[i] = True
+    return meas
 
 
-@kernel
-def _events(fired, t_usec, ev):
-    """A channel's event counts and inter-event gaps on the wire's microsecond clock (rows
-    COUNT, LAST, MIN_GAP, SUM_GAP, GAPS of ``ev``)."""
-    for i in range(fired.shape[0]):
-        if fired[i]:
-            last = ev[LAST, i]
-            if last >= 0:
-                gap = t_usec - last
-                ev[MIN_GAP, i] = min(ev[MIN_GAP, i], gap)
-                ev[SUM_GAP, i] += gap
-                ev[GAPS, i] += 1
-            ev[LAST, i] = t_usec
-            ev[COUNT, i] += 1
+@kernel(inline=True)
+def _event(fired, t_usec, ev, i):
+    """A channel's event count and inter-event gaps on the wire's microsecond clock (rows
+    COUNT, LAST, MIN_GAP, SUM_GAP, GAPS of ``ev``), boat ``i``."""
+    if fired:
+        last = ev[LAST, i]
+        if last >= 0:
+            gap = t_usec - last
+            ev[MIN_GAP, i] = min(ev[MIN_GAP, i], gap)
+            ev[SUM_GAP, i] += gap
+            ev[GAPS, i] += 1
+        ev[LAST, i] = t_usec
+        ev[COUNT, i] += 1
 
 
-@kernel
-def _record(fu, fr, t_usec, ev_u, ev_r, psi_e, after, acc, held_u, held_r, scale, phi, bounds, tau, thrust):
-    """After every boat's controller: its events, its heading error (rows SUM_PSI2, N_PSI), and a
-    set-point, when one channel fired, held as the wire carries it (``phi / S`` clipped to
+@kernel(inline=True)
+def _record(i, fu, fr, t_usec, ev_u, ev_r, pe, after, acc, held_u, held_r, scale, phi, bounds, tau, thrust):
+    """After boat ``i``'s controller: its events, its heading error ``pe`` (rows SUM_PSI2, N_PSI),
+    and a set-point, when one channel fired, held as the wire carries it (``phi / S`` clipped to
     +-1 in float32, times S): applied through eq. (4), or by the boat's thrusters from its next
     step (``Plant.set_command``)."""
-    _events(fu, t_usec, ev_u)
-    _events(fr, t_usec, ev_r)
-    for i in range(fu.shape[0]):
-        if after:
-            pe = psi_e[i]
-            if math.isfinite(pe):
-                acc[SUM_PSI2, i] += pe * pe
-                acc[N_PSI, i] += 1.0
-        if fu[i] or fr[i]:
-            acc[SETPOINTS, i] += 1.0
-            c_u = held_u[i] / scale[i, 0]
-            c_r = held_r[i] / scale[i, 1]
-            c_u = 1.0 if c_u > 1.0 else (-1.0 if c_u < -1.0 else c_u)  # np.clip: NaN stays NaN
-            c_r = 1.0 if c_r > 1.0 else (-1.0 if c_r < -1.0 else c_r)
-            phi[i, 0] = np.float64(np.float32(c_u)) * scale[i, 0]
-            phi[i, 1] = np.float64(np.float32(c_r)) * scale[i, 1]
-            if thrust[i]:
-                continue
+    _event(fu, t_usec, ev_u, i)
+    _event(fr, t_usec, ev_r, i)
+    if after and math.isfinite(pe):
+        acc[SUM_PSI2, i] += pe * pe
+        acc[N_PSI, i] += 1.0
+    if fu or fr:
+        acc[SETPOINTS, i] += 1.0
+        c_u = held_u[i] / scale[i, 0]
+        c_r = held_r[i] / scale[i, 1]
+        c_u = 1.0 if c_u > 1.0 else (-1.0 if c_u < -1.0 else c_u)  # np.clip: NaN stays NaN
+        c_r = 1.0 if c_r > 1.0 else (-1.0 if c_r < -1.0 else c_r)
+        phi[i, 0] = np.float64(np.float32(c_u)) * scale[i, 0]
+        phi[i, 1] = np.float64(np.float32(c_r)) * scale[i, 1]
+        if not thrust[i]:
             tau[i, 0] = erf_saturation(phi[i, 0], bounds[i, 1], bounds[i, 0])
             tau[i, 1] = erf_saturation(phi[i, 1], bounds[i, 3], bounds[i, 2])
 
 
-GROUP = 1024  # boats stepped together: past about a thousand, numpy's temporaries leave the cache
+@kernel
+def _fly(k0, k1, clock, every, codes, params, plant, autopilot, scale, limits, sat_share, psi_e, acc, ev_u, ev_r,
+         diverged):
+    """Samples ``k0`` to ``k1`` of every boat, one boat after the other (its rows stay in the
+    cache): at each, its record and telemetry (``_observe``), its reference on the wire's clock,
+    its controller (``control``), the set-point as the wire carries it (``_record``), then
+    ``every`` plant steps (``advance``). ``clock`` rows: the plant's time, the wire's time in
+    microseconds and in seconds, the controller's interval, and 1.0 from the settle time on."""
+    (model, K, current, V, tau, A, W, P, NC, X, dt, thrust, TH, F, phi, bounds) = plant
+    (los, LP, LST, LK, LN, ST, WU, WR, S, AP, AS, SIG, hu, hr, kind, PU, SU, PR, SR, fu, fr) = autopilot
+    for i in range(X.shape[0]):
+        for k in range(k0, k1):
+            t, t_usec, tt, dt_c, after = clock[0, k], clock[1, k], clock[2, k], clock[3, k], clock[4, k] != 0.0
+            xr, yr, xdr, ydr, _, _ = reference_at(codes[i], params[i], t)
+            x, y, psi, u, v, r = _observe(i, X, tau, bounds, xr, yr, after, limits, sat_share, acc, diverged)
+            if tt != t:  # the controller runs on the wire's clock
+                xr, yr, xdr, ydr, _, _ = reference_at(codes[i], params[i], tt)
+            control(i, tt, dt_c, x, y, psi, u, v, r, xr, yr, xdr, ydr, los, LP, LST, LK, LN, ST, WU, WR, S, AP, AS,
+                    SIG, hu, hr, kind, PU, SU, PR, SR, fu, fr)
+            _record(i, fu[i], fr[i], np.int64(t_usec), ev_u, ev_r, SIG[i, psi_e], after, acc, hu, hr, scale, phi,
+                    bounds, tau, thrust)
+            advance(i, k * every, every, model, K, current, V, tau, A, W, P, NC, X, dt, thrust, TH, F, phi, bounds)
+
+
+def wire_clock(samples: int, every: int, dt: float, settle: float) -> np.ndarray:
+    """Per sample: the plant's time (``Plant.step``'s t0 + k dt), the wire's time in integer
+    microseconds and as the controller reads it, the controller's interval
+    (`autopilot.variants.sample_interval`) and 1.0 once the plant's time reaches ``settle``."""
+    clock = np.zeros((5, samples))
+    t_prev = None
+    for k in range(samples):
+        t = 0.0 + (k * every) * dt
+        t_usec = usec(t)
+        tt = t_usec * 1e-6
+        clock[:, k] = t, t_usec, tt, sample_interval(t_prev, tt), t >= settle
+        t_prev = tt
+    return clock
+
+
+GROUP = 1024  # boats per part: the metrics of each part are reported as it ends
+CHUNK = 50  # samples a boat flies at least before the next boat: its rows are read from memory once per chunk
 
 
 def simulate(scenarios: Sequence[Scenario], variant: str,
@@ -184,25 +219,15 @@ def _simulate(scenarios: Sequence[Scenario], variant: str, progress: Callable[[f
     for ev in (ev_u, ev_r):
         ev[LAST] = -1
         ev[MIN_GAP] = np.iinfo(np.int64).max
-    meas = np.zeros((6, n))
     diverged = np.zeros(n, dtype=np.bool_)
-    n_after = 0
-    report = max(1, samples // 100)
-    for k in range(samples):
-        t = plant.t
-        ref_t = ref(t)
-        after = t >= settle
-        n_after += after
-        # the plant's record at this sample (before this sample's set-point), and its telemetry
-        _observe(plant.X, plant.tau, plant.bounds, ref_t, after, limits, SATURATED_SHARE, meas, acc, diverged)
-        t_usec = usec(t)
-        tt = t_usec * 1e-6
-        fu, fr = ap.step(tt, meas, ref(tt) if tt != t else ref_t)  # the controller runs on the wire's clock
-        _record(fu, fr, t_usec, ev_u, ev_r, ap.psi_e, after, acc, ap.held_u, ap.held_r, scale, plant.phi,
-                plant.bounds, plant.tau, plant.thrust)
-        plant.advance(every)
-        if k % report == 0:
-            progress(k / samples)
+    clock = wire_clock(samples, every, plant.dt, settle)
+    n_after = int(clock[4].sum())
+    chunk = max(CHUNK, samples // 100)  # about a hundred progress steps
+    for k0 in range(0, samples, chunk):
+        k1 = min(samples, k0 + chunk)
+        _fly(k0, k1, clock, every, ref.codes, ref.params, plant.arrays, ap.arrays, scale, limits, SATURATED_SHARE,
+             ap.psi_e_column, acc, ev_u, ev_r, diverged)
+        progress(k1 / samples)
     wall = time.perf_counter() - t0
     steps = samples * every
     gaps = ev_u[GAPS] + ev_r[GAPS]

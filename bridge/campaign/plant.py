@@ -65,32 +65,33 @@ def _thrust(TH, F, i, c, phi, bounds):
     return erf_saturation(f, bounds[i, 2 * c + 1], bounds[i, 2 * c])
 
 
-@kernel
-def _advance(model, K, current, V, tau, A, W, P, NC, X, k0, dt, steps, thrust, TH, F, phi, bounds):
-    """``steps`` RK4 steps of every boat from step ``k0``: row i of X is boat i's state. A boat
-    with thrusters (``thrust[i]``) steps them before each RK4 step (``Plant.step``)."""
-    for i in range(X.shape[0]):
-        x, y, psi, u, v, r = X[i]
-        vx, vy = V[i, 0], V[i, 1]
-        tau_u, tau_r = tau[i, 0], tau[i, 1]
-        for j in range(steps):
-            if thrust[i]:
-                tau_u = tau[i, 0] = _thrust(TH, F, i, 0, phi[i, 0], bounds)
-                tau_r = tau[i, 1] = _thrust(TH, F, i, 1, phi[i, 1], bounds)
-            t = 0.0 + (k0 + j) * dt  # Plant.step: t = t0 + k dt
-            du0, dv0, dr0 = _disturbance(A, W, P, NC, i, t)
-            duh, dvh, drh = _disturbance(A, W, P, NC, i, t + 0.5 * dt)
-            du1, dv1, dr1 = _disturbance(A, W, P, NC, i, t + dt)
-            x, y, psi, u, v, r = rk4_step(model, K[i], current[i], vx, vy, x, y, psi, u, v, r, tau_u, tau_r,
-                                          du0, dv0, dr0, duh, dvh, drh, du1, dv1, dr1, dt)
-        X[i, 0], X[i, 1], X[i, 2], X[i, 3], X[i, 4], X[i, 5] = x, y, psi, u, v, r
+@kernel(inline=True)
+def advance(i, k0, steps, model, K, current, V, tau, A, W, P, NC, X, dt, thrust, TH, F, phi, bounds):
+    """``steps`` RK4 steps of boat ``i`` (row i of X, its state) from step ``k0``; a boat with
+    thrusters (``thrust[i]``) steps them before each RK4 step (``Plant.step``). The arguments
+    after ``steps`` are ``BatchPlant.arrays``."""
+    x, y, psi, u, v, r = X[i]
+    vx, vy = V[i, 0], V[i, 1]
+    tau_u, tau_r = tau[i, 0], tau[i, 1]
+    for j in range(steps):
+        if thrust[i]:
+            tau_u = tau[i, 0] = _thrust(TH, F, i, 0, phi[i, 0], bounds)
+            tau_r = tau[i, 1] = _thrust(TH, F, i, 1, phi[i, 1], bounds)
+        t = 0.0 + (k0 + j) * dt  # Plant.step: t = t0 + k dt
+        du0, dv0, dr0 = _disturbance(A, W, P, NC, i, t)
+        duh, dvh, drh = _disturbance(A, W, P, NC, i, t + 0.5 * dt)
+        du1, dv1, dr1 = _disturbance(A, W, P, NC, i, t + dt)
+        x, y, psi, u, v, r = rk4_step(model, K[i], current[i], vx, vy, x, y, psi, u, v, r, tau_u, tau_r,
+                                      du0, dv0, dr0, duh, dvh, drh, du1, dv1, dr1, dt)
+    X[i, 0], X[i, 1], X[i, 2], X[i, 3], X[i, 4], X[i, 5] = x, y, psi, u, v, r
 
 
 class BatchPlant:
     """Rows of every boat: ``X`` the state (x, y, psi, u, v, r), ``phi`` the held command, ``tau``
     the applied force and moment, ``bounds`` (tau_minus_u, tau_plus_u, tau_minus_r, tau_plus_r);
     ``thrust`` which boats have thrusters (``TH`` their constants, ``F`` their outputs);
-    ``advance(n)``. The engine sets ``phi`` and, for a boat without thrusters, ``tau``."""
+    ``arrays`` what the engine's compiled loop steps a boat with (``advance``). The engine sets
+    ``phi`` and, for a boat without thrusters, ``tau``."""
 
     def __init__(self, scenarios: Sequence[Scenario]):
         plants = [build_plant(s) for s in scenarios]  # what a single run builds
@@ -120,13 +121,11 @@ class BatchPlant:
                 for c, (a, w, p) in enumerate(part.channels):
                     self.NC[j, c, i] = len(a)
                     self.A[j, c, i, :len(a)], self.W[j, c, i, :len(a)], self.P[j, c, i, :len(a)] = a, w, p
-        self.k = 0
-        self.t = 0.0
         self.phi = np.zeros((n, 2))
         self.tau = np.array([p.tau for p in plants]).reshape(n, 2)
 
-    def advance(self, steps: int) -> None:
-        _advance(self.model, self.K, self.current, self.V, self.tau, self.A, self.W, self.P, self.NC, self.X, self.k,
-                 self.dt, steps, self.thrust, self.TH, self.F, self.phi, self.bounds)
-        self.k += steps
-        self.t = 0.0 + self.k * self.dt
+    @property
+    def arrays(self) -> tuple:
+        """What ``advance`` takes after its step arguments."""
+        return (self.model, self.K, self.current, self.V, self.tau, self.A, self.W, self.P, self.NC, self.X,
+                self.dt, self.thrust, self.TH, self.F, self.phi, self.bounds)
