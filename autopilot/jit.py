@@ -1,6 +1,6 @@
 """Compiled kernels: the autopilot core's equations are plain scalar functions compiled by
 numba, so that one implementation runs both a single boat (called once per sample) and a
-campaign's batch (a compiled loop over boats, `bridge.campaign.control`).
+campaign's batch (a compiled loop over boats, `bridge.campaign.engine._fly`).
 
 ``@kernel`` compiles with ``numba.njit`` with the on-disk cache (a process loads the compiled
 code instead of compiling it again) and without fast-math: the arithmetic is IEEE, in the

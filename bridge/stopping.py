@@ -66,7 +66,9 @@ def finishing() -> None:
 class _Whole:
     """``with WHOLE:`` a block that a stop signal must not cut in two (a datagram sent and
     its count): a stop that arrives inside it is held, and the block's end stops the
-    process. Cheap (no system call): the signal handler itself looks at ``depth``."""
+    process. Cheap (no system call): the signal handler itself looks at ``depth``. Only the
+    main thread's blocks count: Python runs signal handlers in the main thread, so only it
+    can be cut, and only its SystemExit ends the process (another thread's block does nothing)."""
 
     __slots__ = ("depth", "held")
 
@@ -75,13 +77,19 @@ class _Whole:
         self.held: int | None = None  # the exit status of a stop held for the block's end
 
     def __enter__(self) -> None:
-        self.depth += 1
+        if threading.get_ident() == _MAIN_THREAD:
+            self.depth += 1
 
     def __exit__(self, *_) -> None:
+        if threading.get_ident() != _MAIN_THREAD:
+            return
         self.depth -= 1
         if self.depth == 0 and self.held is not None:
             status, self.held = self.held, None
             sys.exit(status)
+
+
+_MAIN_THREAD = threading.main_thread().ident
 
 
 WHOLE = _Whole()

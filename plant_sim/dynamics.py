@@ -9,7 +9,7 @@ total surge force, sway force and yaw moment) over a tuple ``k`` of constants co
 once from the coefficients. ``rates`` adds kinematics eq. (5) and the ocean current;
 ``rk4_step`` is the one fused RK4 step. They are plain Python over floats (``math`` only):
 the single ``Plant`` calls them as they are, and a campaign's batch engine compiles the same
-functions into its loop over boats (`bridge.campaign.plant`, through
+functions into its loop over boats (`bridge.campaign.plant.advance`, through
 ``autopilot.jit.jitable``), so the plant core never imports numba.
 
 Ocean current (Fossen, Handbook of Marine Craft Hydrodynamics, 2011, sec. 10.3):

@@ -30,7 +30,7 @@ def compiled_kernels():
     for variant in VARIANTS:
         warm_up(sc, variant)
     short = sc.with_duration(0.1, settle_time=0.05)
-    for variant in ("paper", "los-pid"):  # the batch engine's two loops
+    for variant in ("paper", "los-pid"):  # the batch engine's loop with each controller form
         simulate([short, short], variant)
 
 

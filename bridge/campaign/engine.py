@@ -5,7 +5,8 @@ pose and body rates, the heading through a float32 quaternion, the clock in inte
 microseconds), run the autopilot on it, and on a transmission apply the set-point as the
 wire carries it (``phi / S`` clipped to +-1 in float32, times S); then integrate
 ``sensor_every`` RK4 steps with the command held. The metrics of `bridge.results.metrics`
-are accumulated on the way (no time series is kept: memory stays a few kB per boat). It is
+are accumulated on the way (no time series of a boat is kept: memory stays a few kB per boat,
+and the part's clock, `wire_clock`, 40 bytes a sample). It is
 one compiled loop (``_fly``) that flies each boat a chunk of samples before the next: boats
 are independent, so the order changes nothing but the cache.
 
@@ -169,7 +170,7 @@ def wire_clock(samples: int, every: int, dt: float, settle: float) -> np.ndarray
     return clock
 
 
-GROUP = 1024  # boats per part: the metrics of each part are reported as it ends
+GROUP = 1024  # boats per part: each part is built, flown and dropped in turn (its progress shown)
 CHUNK = 50  # samples a boat flies at least before the next boat: its rows are read from memory once per chunk
 
 

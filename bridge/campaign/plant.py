@@ -1,8 +1,9 @@
-"""Many CyberShip II plants stepped at once: each boat is the plant its single run builds
+"""Many CyberShip II plants as rows of arrays: each boat is the plant its single run builds
 (`plant_sim.node.build_plant`), and the plant core's own functions (`plant_sim.dynamics.rk4_step`,
 `plant_sim.disturbance.sines`, `plant_sim.thrusters.thruster_step`,
-`plant_sim.saturation.erf_saturation`, plain Python) are
-compiled into one loop over boats (`autopilot.jit.jitable`).
+`plant_sim.saturation.erf_saturation`, plain Python) are compiled (`autopilot.jit.jitable`)
+into ``advance``, which the campaign engine's loop over boats (`bridge.campaign.engine._fly`)
+calls for each boat.
 
 Each boat keeps its own model constants, current, bounds, initial state, disturbance and
 thrusters; all share the step ``dt``, the model and the time grid. A boat's disturbance is

@@ -304,11 +304,12 @@ class Tap:
             datagram = self.signed_copy(datagram)
         if self.stamp is not None:
             datagram += self.stamp(time.time())
-        try:
-            self.sock.sendto(datagram, self.dest)
-            self.sent += 1
-        except OSError as exc:  # full buffer (EAGAIN), no listener (ECONNREFUSED), ...
-            self.errors[type(exc).__name__] += 1
+        with WHOLE:  # a stop signal waits until the copy sent is counted (msv-bridge counts it too)
+            try:
+                self.sock.sendto(datagram, self.dest)
+                self.sent += 1
+            except OSError as exc:  # full buffer (EAGAIN), no listener (ECONNREFUSED), ...
+                self.errors[type(exc).__name__] += 1
 
     def as_dict(self) -> dict:
         return {"port": self.dest[1], "sent": self.sent, "errors": dict(self.errors)}
