@@ -100,6 +100,46 @@ the path's speed lowered off the path, a turn on the spot instead of the start t
 yaw-made sway carries the boat 0.4 m sideways, all counted), the start joining the first leg
 part way along it (lost the boat from 225 deg on cs2-hil), start turns 0.7-2x as wide, a
 longer or shorter lookahead (0.4, 0.7, 0.8 m), a longer preview.
+
+**Low speed: the start turn and the measured crab** (``LOS_START_KAPPA``, ``LOS_START_R_MIN``,
+``LOS_CRAB_FULL_SHARE``). The sway a yaw rate makes is about as large as the speed when the
+boat turns tighter than about 1.5 m^-1 (the crab of a turn is set by its curvature r / u, not
+its speed), and it decays over seconds (little sway damping at low sway speed). From rest the
+law turned the boat at up to 0.44 rad/s at 0.03-0.13 m/s (r / u of 3-15 m^-1: from 45 deg on
+paper the boat then slid 0.42 m East of the first leg with its heading 45 deg off the course),
+and the measured crab angle atan2(v, max(u, 0.05)) of a boat that hardly moves, noise on
+cs2-hil (-93 deg from the estimate's first sway at rest), was fed back into the heading asked,
+which made more yaw and so more sway. Now, on the start turn (``Path.start_turn``, the arc of
+``legs(..., heading)``) the heading asked moves from the boat's own at most LOS_START_R_MIN +
+LOS_START_KAPPA u rad/s (0.05 rad/s at rest, 0.65 rad/s at 0.2 m/s, above the law's r* clamp),
+so a boat at rest gathers way along its heading first and turns as its speed allows; and the
+measured crab's share LOS_CRAB_GAIN is scaled by u / (LOS_CRAB_FULL_SHARE U_top) below 0.7 of
+the path's top speed (everywhere: the same loop closes in a slow corner). Measured on 3 m
+squares from 8 headings (``python -m bridge.missions``, lockstep), before -> after: paper RMS
+worst 0.077 -> 0.042 m (135 deg), within 0.03 m 3 -> 6 of 8 (along leg 1 0.023 -> 0.021 m),
+max worst 0.20 -> 0.100 m (8 of 8 within 0.15 m), time at worst 1.28 -> 1.26x; cs2-hil
+``noise-aware-aw`` worst 0.194 -> 0.168 m (180 deg), within 0.10 m 6 -> 7 of 8, max 0.44 ->
+0.41 m (7 of 8 within 0.3 m), time 1.46 -> 1.37x; cs2-hil ``paper`` worst 0.28 -> 0.17 m,
+within 0.10 m 4 -> 6 of 8, max 0.68 -> 0.37 m (5 -> 7 of 8), time 1.55 -> 1.36x. What is left
+is 180 deg on cs2-hil: the start turn ends on a diagonal first leg and the first corner (116
+deg, a clothoid of peak curvature 2.6 m^-1 to pass within 0.45 m of the corner) is taken at
+0.08-0.12 m/s and swung 0.4 m wide. Tried and not kept (lockstep, 8 headings; "worst" is the
+worst RMS; the surge share and the crab's speed floor measured with the heading rate bounded in
+every turn, the start radius and the join with the crab taken whole from 0.6): the heading rate bounded in every turn, not only the start (LOS_START_KAPPA 3: paper
+worst 0.042 m, 6 of 8, but cs2-hil ``noise-aware-aw`` 180 deg 0.25 m and cs2-hil ``paper`` 3 of 8,
+0.066 -> 0.114 m along leg 1); in every turn with kappa 2 / 2.5 / 3.5 / 4 m^-1: paper worst 0.157 /
+0.090 / 0.059 / 0.062 m; with r_min 0.02 / 0.035 / 0.07 / 0.1 rad/s: 0.084 / 0.062 / 0.056 /
+0.057 m; on the start turn only with kappa 1.5 / 2 / 2.5 / 3.5: cs2-hil ``noise-aware-aw`` worst
+0.20 / 0.26 / 0.20 / 0.18 m (the boat falls outside the planned start arc); the crab taken whole
+from 0.5 / 0.6 / 0.8 / 1.0 of top speed (LOS_CRAB_FULL_SHARE; 0.7 kept): paper worst 0.058 / 0.044
+/ 0.053 / 0.072 m, cs2-hil ``noise-aware-aw`` 0.205 / 0.181 / 0.158 / 0.126 m (1.0: paper 4 of 8
+within 0.03 m, cs2-hil ``paper`` 225 deg passed its corner at 0.51 m, outside WP_RADIUS); the
+measured crab's speed floor 0.05 -> 0.1 m/s instead: paper worst 0.068 m, cs2-hil 0.22 m; the
+surge asked at least 0.75 / 1.0 of the ground speed (LOS_SURGE_SHARE 0.5), everywhere: paper worst
+0.086 / 0.27 m, or on the start turn only: paper 0.073 / 0.205 m and a corner at 0.56 m on cs2-hil;
+start turns 0.8 / 1.25x as wide: paper 135 deg 0.130 / 0.069 m; the start joining the first leg a
+half / a third along it when it starts more than 100 deg off it: paper 225 deg 0.136 / 0.076 m,
+cs2-hil ``noise-aware-aw`` 225 deg 0.25 / 0.22 m.
 """
 from __future__ import annotations
 
@@ -134,6 +174,10 @@ LOS_ALONG = 0.3  # 1/s: the speed over ground asked is the target's plus this ti
 LOS_SURGE_SHARE = 0.5  # the surge asked, sqrt(U^2 - v^2), is at least this share of that speed U
 LOS_MIN_U = 0.01  # m/s: the least speed asked (the law's heading command needs a velocity)
 LOS_MAX_ERR = 2.5  # rad: the heading asked is at most this far from the boat's
+LOS_CRAB_FULL_SHARE = 0.7  # the measured crab is taken (at LOS_CRAB_GAIN) from this share of the path's top speed
+# up, in proportion to the surge below it: slower, it is mostly the sway the yaw rate itself makes
+LOS_START_KAPPA = 3.0  # 1/m: on a start turn the heading asked turns at most LOS_START_R_MIN + this * surge
+LOS_START_R_MIN = 0.05  # rad/s: ... so a boat at rest gathers way along its heading before it turns
 LOS_BLEND_M = 0.3  # m: over the last this much of a path that ends, the law's own tracking takes over
 MIN_LEG_M = 1e-6  # shorter legs (repeated waypoints) are merged
 _STRAIGHT = 1e-6  # rad: turns smaller than this are none
@@ -255,8 +299,9 @@ class Path:
     at which each may be entered; ``periodic`` paths (the loiter circle) repeat."""
 
     def __init__(self, segments: Sequence, speeds: Sequence[float], entry: Sequence[float],
-                 point: tuple[float, float], heading: float, periodic: bool = False):
+                 point: tuple[float, float], heading: float, periodic: bool = False, start_turn: float = 0.0):
         self.segments = tuple(segments)
+        self.start_turn = start_turn  # m: the length of the start turn (``legs(..., heading)``) it begins with
         self.speeds = tuple(speeds)
         self.entry = tuple(entry)
         self.periodic = periodic
@@ -352,12 +397,14 @@ def legs(start: tuple[float, float], waypoints: Sequence[tuple[float, float]], s
     if len(pts) == 1:
         return Path((), (), (), pts[0], h0)
     segments, speeds, entry = [], [], []
+    start_turn = 0.0
     if heading is not None and (first := _start_turn(pts[0], heading, pts[1], speed)) is not None:
         arc, leave = first
         segments.append(arc)
         speeds.append(min(speed, TURN_RATE_RAD_S * arc.radius))
         entry.append(speeds[-1])
         pts[0] = leave
+        start_turn = arc.length
     # legs and turns: each turn may use half of a leg it shares with another turn, all of
     # the first and the last leg; cursor is where the next line starts
     cursor, n = pts[0], len(pts)
@@ -387,7 +434,7 @@ def legs(start: tuple[float, float], waypoints: Sequence[tuple[float, float]], s
         else:
             cursor = end
     _fix_entries(segments, entry)
-    return Path(segments, speeds, entry, pts[0], h0)
+    return Path(segments, speeds, entry, pts[0], h0, start_turn=start_turn)
 
 
 def _fix_entries(segments, entry) -> None:
@@ -423,7 +470,7 @@ class Target:
     """The virtual target on ``path``: s from 0 at time ``t0``, entering at speed ``speed``."""
 
     __slots__ = ("path", "t", "s", "sd", "sdd", "lead", "preview", "law", "boat", "psi_d", "u_d", "cross",
-                 "beta_f", "vf", "blend", "err", "e_int")
+                 "beta_f", "vf", "blend", "err", "e_int", "psi_prev")
 
     def __init__(self, path: Path, t0: float, speed: float = 0.0, preview: float = 0.0, law=None):
         self.path = path
@@ -440,6 +487,7 @@ class Target:
         self.blend = 0.0
         self.err = None  # heading asked less the boat's, unwrapped
         self.e_int = 0.0  # integral of the cross-track error (integral LOS)
+        self.psi_prev = None  # the heading asked at the last sample (on a start turn its rate is bounded)
         if self.sd < REST_M_S and path.segments:  # from rest: where the update law holds a target for a still boat
             self.sd = 0.0
             self.s = min(path.top_speed / K_S, path.length)
@@ -480,7 +528,7 @@ class Target:
 
     def carry(self, old: "Target") -> None:
         """Go on steering as ``old`` did: its low-passed crab angle and sway, its heading error."""
-        self.beta_f, self.vf, self.err, self.e_int = old.beta_f, old.vf, old.err, old.e_int
+        self.beta_f, self.vf, self.err, self.e_int, self.psi_prev = old.beta_f, old.vf, old.err, old.e_int, old.psi_prev
 
     def _steer(self, dt: float, boat, x: float, y: float, tx: float, ty: float) -> None:
         """The line-of-sight heading psi_d and surge u_d for this sample (module docstring)."""
@@ -507,14 +555,23 @@ class Target:
         beta_now = math.atan2(v, max(u, LOS_U_MIN_CRAB)) + math.atan(LOS_SWAY_K * k_now)  # less the modelled
         if dt > 0.0:
             self.beta_f += (1.0 - math.exp(-dt / LOS_CRAB_S)) * (beta_now - self.beta_f)
-        beta = LOS_CRAB_GAIN * self.beta_f - math.atan(LOS_SWAY_K * kp)
+        gain = LOS_CRAB_GAIN
+        if p.top_speed > 0.0:
+            gain *= min(1.0, max(u, 0.0) / (LOS_CRAB_FULL_SHARE * p.top_speed))
+        beta = gain * self.beta_f - math.atan(LOS_SWAY_K * kp)
         psi_d = chi - beta
         # the heading error followed continuously (a turn keeps its direction through +-pi) and
         # the heading asked at most LOS_MAX_ERR from the boat's, so the law's wrapped error keeps its sign
         raw = psi_d - psi
         ref = 0.0 if self.err is None else self.err
         self.err = err = ref + (raw - ref + math.pi) % (2.0 * math.pi) - math.pi
-        self.psi_d = psi + min(max(err, -LOS_MAX_ERR), LOS_MAX_ERR)
+        psi_d = psi + min(max(err, -LOS_MAX_ERR), LOS_MAX_ERR)
+        if self.s < p.start_turn:  # the start turn: at the rate the boat's surge allows, from its heading
+            prev = psi if self.psi_prev is None else self.psi_prev
+            step = dt * (LOS_START_R_MIN + LOS_START_KAPPA * max(u, 0.0))
+            turn = (psi_d - prev + math.pi) % (2.0 * math.pi) - math.pi
+            psi_d = prev + min(max(turn, -step), step)
+        self.psi_d = self.psi_prev = psi_d
         if self.vf is None:
             self.vf = v
         elif dt > 0.0:
