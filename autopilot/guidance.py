@@ -565,13 +565,12 @@ class Target:
         raw = psi_d - psi
         ref = 0.0 if self.err is None else self.err
         self.err = err = ref + (raw - ref + math.pi) % (2.0 * math.pi) - math.pi
-        psi_d = psi + min(max(err, -LOS_MAX_ERR), LOS_MAX_ERR)
+        off = min(max(err, -LOS_MAX_ERR), LOS_MAX_ERR)  # the heading asked less the boat's
         if self.s < p.start_turn:  # the start turn: at the rate the boat's surge allows, from its heading
-            prev = psi if self.psi_prev is None else self.psi_prev
+            was = 0.0 if self.psi_prev is None else math.remainder(self.psi_prev - psi, 2.0 * math.pi)
             step = dt * (LOS_START_R_MIN + LOS_START_KAPPA * max(u, 0.0))
-            turn = (psi_d - prev + math.pi) % (2.0 * math.pi) - math.pi
-            psi_d = prev + min(max(turn, -step), step)
-        self.psi_d = self.psi_prev = psi_d
+            off = min(max(was + min(max(off - was, -step), step), -LOS_MAX_ERR), LOS_MAX_ERR)
+        self.psi_d = self.psi_prev = psi + off
         if self.vf is None:
             self.vf = v
         elif dt > 0.0:

@@ -313,3 +313,24 @@ def test_line_of_sight_hands_the_law_the_velocity_it_turns_into_psi_d_and_u_d(x,
     assert u_c == pytest.approx(target.u_d, abs=1e-9)
     assert math.remainder(psi_c - target.psi_d, 2.0 * math.pi) == pytest.approx(0.0, abs=1e-9)
     assert abs(math.remainder(target.psi_d - psi, 2.0 * math.pi)) <= 2.5 + 1e-9  # never more than LOS_MAX_ERR off
+
+
+@settings(max_examples=100, deadline=None)
+@given(heading=st.floats(-math.pi, math.pi), u=st.floats(0.0, 0.3), v=st.floats(-0.2, 0.2),
+       steps=st.integers(1, 40))
+def test_on_the_start_turn_the_heading_asked_turns_from_the_boats_as_fast_as_its_surge_allows(heading, u, v, steps):
+    """From the boat's heading, at most LOS_START_R_MIN + LOS_START_KAPPA u rad/s while the
+    target is on the start turn (a boat at rest gathers way before it turns), and never more
+    than LOS_MAX_ERR off the boat's heading."""
+    from autopilot.guidance import LOS_MAX_ERR, LOS_START_KAPPA, LOS_START_R_MIN
+    path = legs((0.0, 0.0), [(3.0, 0.0), (3.0, 3.0)], 0.2, 0.5, heading)
+    arc = path.segments[0]
+    assert path.start_turn == (arc.length if abs(heading) >= 1e-3 else 0.0)
+    target = Target(path, 0.0, 0.0, 0.6, _law_gain)
+    dt, asked = 0.1, heading
+    for k in range(1, steps + 1):
+        target.update(k * dt, (0.0, 0.0, heading, u, v, 0.0))
+        if target.s < path.start_turn:
+            assert abs(math.remainder(target.psi_d - asked, 2.0 * math.pi)) <= dt * (LOS_START_R_MIN + LOS_START_KAPPA * u) + 1e-9
+        assert abs(math.remainder(target.psi_d - heading, 2.0 * math.pi)) <= LOS_MAX_ERR + 1e-9
+        asked = target.psi_d
