@@ -140,6 +140,19 @@ surge asked at least 0.75 / 1.0 of the ground speed (LOS_SURGE_SHARE 0.5), every
 start turns 0.8 / 1.25x as wide: paper 135 deg 0.130 / 0.069 m; the start joining the first leg a
 half / a third along it when it starts more than 100 deg off it: paper 225 deg 0.136 / 0.076 m,
 cs2-hil ``noise-aware-aw`` 225 deg 0.25 / 0.22 m.
+
+**The target waits while the boat faces away** (``WAIT_POWER``, ``WAIT_SHARE``): with
+line-of-sight steering U_d(s) in the update law is scaled by max(WAIT_SHARE, cos(err))^WAIT_POWER,
+err the heading asked less the boat's (at the last sample): the manoeuvring problem's update
+law slowed while the boat turns to its course, so that the target does not run round the next
+corner ahead of a boat still turning (the leash and e_along only see position). Measured on top
+of the start turn's bound (lockstep, 8 headings): paper worst RMS 0.042 -> 0.041 m (6 of 8;
+45 deg 0.030 -> 0.024 m), max 0.100 -> 0.105 m, time at worst 1.26 -> 1.28x; cs2-hil
+``noise-aware-aw`` worst 0.168 -> 0.120 m (7 of 8), max 0.41 -> 0.28 m (8 of 8 within 0.3 m),
+time at 180 deg 1.37 -> 1.41x; cs2-hil ``paper`` worst 0.171 -> 0.149 m (6 -> 7 of 8), max 0.37
+-> 0.32 m, time at 180 deg 1.36 -> 1.49x; guided targets reached 1-1.4 s later. With the cosine
+to the first power: paper 90 deg 0.052 m, cs2-hil ``noise-aware-aw`` 90 deg 0.109 m, cs2-hil
+``paper`` 90 deg 0.131 m (not kept).
 """
 from __future__ import annotations
 
@@ -179,6 +192,8 @@ LOS_CRAB_FULL_SHARE = 0.7  # the measured crab is taken (at LOS_CRAB_GAIN) from 
 LOS_START_KAPPA = 3.0  # 1/m: on a start turn the heading asked turns at most LOS_START_R_MIN + this * surge
 LOS_START_R_MIN = 0.05  # rad/s: ... so a boat at rest gathers way along its heading before it turns
 LOS_BLEND_M = 0.3  # m: over the last this much of a path that ends, the law's own tracking takes over
+WAIT_POWER = 2  # with line-of-sight steering U_d in the update law is scaled by cos(heading error)^this,
+WAIT_SHARE = 0.3  # ... the cosine at least this (the target creeps on while the boat turns to it)
 MIN_LEG_M = 1e-6  # shorter legs (repeated waypoints) are merged
 _STRAIGHT = 1e-6  # rad: turns smaller than this are none
 
@@ -512,6 +527,8 @@ class Target:
         x, y, tx, ty, _ = p.at(s)
         self.lead = tx * (x - boat[0]) + ty * (y - boat[1])
         u_d = p.speed(s)
+        if self.err is not None:  # steering (line of sight): the target waits while the boat faces away
+            u_d *= max(WAIT_SHARE, math.cos(min(abs(self.err), 0.5 * math.pi))) ** WAIT_POWER
         law = u_d - K_S * self.lead  # unit-tangent gradient update law, |p_d'(s)| = 1
         if math.hypot(x - boat[0], y - boat[1]) > p.leash:  # the leash: on a bend e_along understates the lead
             law = min(law, 0.0)

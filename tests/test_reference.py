@@ -295,14 +295,12 @@ def test_line_of_sight_hands_the_law_the_velocity_it_turns_into_psi_d_and_u_d(x,
     the target's psi_d and u_d; the position handed is the target's own."""
     path = legs((0.0, 0.0), [(3.0, 0.0), (3.0, 3.0)], 0.2, 0.5, 0.3)
     target = Target(path, 0.0, 0.0, 0.6, _law_gain)
-    plain = Target(path, 0.0, 0.0, 0.6)
     for k in range(1, steps + 1):
         boat = (x + 0.01 * k, y, psi, u, v, r)
         target.update(0.1 * k, boat)
-        plain.update(0.1 * k, boat)
     t = 0.1 * steps
     xr, yr, xd, yd = target(t)[:4]
-    assert (xr, yr) == plain(t)[:2] and target.s == plain.s  # the path parameter does not depend on the steering
+    assert (xr, yr) == path.at(target.s)[:2]  # the target's own point (its s waits while the boat faces away)
     if target.blend < 1.0:
         return
     bx, by = x + 0.01 * steps, y
