@@ -84,7 +84,8 @@ from typing import Callable, Sequence
 import numpy as np
 
 from autopilot.actuator_model import ActuatorModel
-from autopilot.command_filter import FILTER_SIZE, check_time_constant, filter_update, forget_step, wrap_angle
+from autopilot.command_filter import (FILTER_SIZE, check_time_constant, filter_update, forget_step, law_interval,
+                                      wrap_angle)
 from autopilot.jit import kernel, store
 from autopilot.params import BacksteppingGains, RbfParams
 from autopilot.rbf import RBFNetwork, gaussians, grid3
@@ -485,9 +486,7 @@ class BacksteppingController:
             if not all(map(math.isfinite, vals)):
                 return self._fault()
             xe, ye, psi, u, v, r, xdr, ydr = clamp_inputs(xe, ye, psi, u, v, r, xdr, ydr)
-        dt_max = self._dt_max
-        if not 0.0 < dt <= dt_max:
-            dt = dt_max if dt > dt_max else 0.0
+        dt = law_interval(dt, self._dt_max)
         self.samples += 1
         hu, hr = held
         tau_u = tau_r = 0.0

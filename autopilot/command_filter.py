@@ -38,7 +38,7 @@ import numpy as np
 
 from autopilot.jit import kernel
 
-__all__ = ["CommandFilter", "wrap_angle", "filter_update", "FILTER_SIZE", "forget_step"]
+__all__ = ["CommandFilter", "wrap_angle", "filter_update", "FILTER_SIZE", "forget_step", "law_interval"]
 
 _PI = math.pi
 _TWO_PI = 2.0 * math.pi
@@ -47,6 +47,15 @@ _TWO_PI = 2.0 * math.pi
 # exp(-dt/T) with the dt it belongs to (DT_E < 0: not computed yet, or T changed)
 STARTED, XC, EPS, E, DT_E = 0, 1, 2, 3, 4
 FILTER_SIZE = 5
+
+
+def law_interval(dt: float, dt_max: float) -> float:
+    """The interval a control law integrates over: ``dt`` clamped to [0, dt_max] (a longer
+    telemetry gap is integrated as dt_max; NaN as 0). A plain function: the single laws call it
+    from Python, the batch engine compiles it into its loop (bridge.campaign.control)."""
+    if not 0.0 < dt <= dt_max:
+        return dt_max if dt > dt_max else 0.0
+    return dt
 
 
 @kernel(signature="float64(float64)", inline=True)

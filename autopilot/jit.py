@@ -82,11 +82,15 @@ def _start_numba():
 
 _MARKS = (b"@kernel", b"jitable(")
 _CORES = ("autopilot", "plant_sim")  # their plain functions may be compiled into kernels (jitable)
+# other modules whose plain functions are compiled into kernels: the wire's conversions of the
+# sensors' messages (bridge.campaign.sensing)
+_ALSO = (os.path.join("bridge", "link", "wire.py"),)
 
 
 def _kernel_files() -> dict[str, bytes]:
     """The source files whose code a kernel may hold, with their contents: every module of the
-    pure cores, and the other modules of the project that define kernels or jitable functions.
+    pure cores, the other modules of the project that define kernels or jitable functions, and
+    those of ``_ALSO``.
     Found by reading the packages, so the set does not depend on what is imported."""
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     out = {}
@@ -97,7 +101,8 @@ def _kernel_files() -> dict[str, bytes]:
                     path = os.path.join(folder, name)
                     with open(path, "rb") as f:
                         text = f.read()
-                    if package in _CORES or any(m in text for m in _MARKS):
+                    if package in _CORES or any(m in text for m in _MARKS) or \
+                            os.path.relpath(path, root) in _ALSO:
                         out[path] = text
     return out
 

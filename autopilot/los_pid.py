@@ -41,13 +41,14 @@ from typing import Callable, Sequence
 import numpy as np
 
 from autopilot.backstepping import Signals, check_bounds, clamp_inputs, inputs_in_limits
-from autopilot.command_filter import FILTER_SIZE, check_time_constant, filter_update, forget_step, wrap_angle
+from autopilot.command_filter import (FILTER_SIZE, check_time_constant, filter_update, forget_step, law_interval,
+                                      wrap_angle)
 from autopilot.jit import kernel, store
 from autopilot.params import LosPidParams
 
 __all__ = ["LosPid", "los_pid_law"]
 
-_DT_MAX = 0.5
+DT_MAX = 0.5
 _CLIP = 5.0
 _COG_MIN_SPEED2 = 0.05 ** 2  # (m/s)^2: below 5 cm/s (or when backing) steer on heading
 
@@ -174,8 +175,7 @@ class LosPid:
                 self.faults += 1
                 return self.output
             dx, dy, psi, u, v, r, xdr, ydr = clamp_inputs(dx, dy, psi, u, v, r, xdr, ydr)
-        if not 0.0 < dt <= _DT_MAX:
-            dt = _DT_MAX if dt > _DT_MAX else 0.0
+        dt = law_interval(dt, DT_MAX)
         self.samples += 1
         phi_u, phi_r, ok = los_pid_law(self.constants, self.state, self.sig, float(xr), float(yr), float(dx),
                                        float(dy), float(psi), float(u), float(v), float(r), float(xdr), float(ydr),

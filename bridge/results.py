@@ -124,12 +124,13 @@ def mode_metrics(result: RunResult, log: dict[str, np.ndarray]) -> dict:
 
 
 ESTIMATED = (("x", "m"), ("y", "m"), ("psi", "rad"), ("u", "m/s"), ("v", "m/s"), ("r", "rad/s"))
+ESTIMATE_KEYS = tuple(f"rms_est_{k}_{unit.replace('/', 'p')}" for k, unit in ESTIMATED)
 
 
 def estimator_rms(result: RunResult) -> dict:
     """RMS of estimate minus truth per state over t >= settle_time (heading wrapped);
     None for each when the run used ground truth (nothing was estimated)."""
-    keys = [f"rms_est_{k}_{unit.replace('/', 'p')}" for k, unit in ESTIMATED]
+    keys = ESTIMATE_KEYS
     if not result.scenario.sensing:
         return dict.fromkeys(keys)
     s = result.states

@@ -4,6 +4,7 @@ import math
 
 from .disturbance import NoDisturbance
 from .saturation import saturate
+from .sensors import body_acceleration
 from .thrusters import Thruster
 
 
@@ -71,7 +72,7 @@ class Plant:
         tau_u, tau_r = self.tau
         _, _, _, u, v, r = self.state
         _, _, _, ud, vd, _ = self.model.derivative(self.state, tau_u, tau_r, *self.disturbance(self.t))
-        return ud - r * v, vd + r * u
+        return body_acceleration(u, v, r, ud, vd)
 
     def step(self):
         """Advance one RK4 step of dt with tau held; returns the new state."""

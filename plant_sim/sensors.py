@@ -37,10 +37,40 @@ TWO_PI = 2.0 * math.pi
 
 def wrap(angle: float) -> float:
     """An angle in (-pi, pi]."""
-    a = math.fmod(angle + math.pi, TWO_PI)
+    a = float(np.fmod(angle + math.pi, TWO_PI))  # C fmod (numba, which compiles this for a batch, has no math.fmod)
     if a <= 0.0:
         a += TWO_PI
     return a - math.pi
+
+
+# The sensors' equations, plain functions of numbers (the noise samples `n*` drawn by the
+# caller in the order the classes below draw them): the single run's classes call them, and
+# a campaign's batch compiles them into its loop over boats (bridge.campaign.sensing).
+def gauss_markov(a: float, w: float, e: float, n: float) -> float:
+    """One step of a first-order Gauss-Markov error: e <- a e + w n."""
+    return a * e + w * n
+
+
+def gnss_reading(x, y, psi, u, v, ex, ey, sp, sv, n_x, n_y, n_vn, n_ve):
+    """A fix's NED position (truth + drift + white noise) and velocity (truth + white noise)."""
+    c, s = math.cos(psi), math.sin(psi)
+    return x + ex + sp * n_x, y + ey + sp * n_y, u * c - v * s + sv * n_vn, u * s + v * c + sv * n_ve
+
+
+def heading_reading(psi: float, bias: float, std: float, n: float) -> float:
+    """A heading sensor's reading: psi + bias + white noise, wrapped."""
+    return wrap(psi + bias + std * n)
+
+
+def inertial_reading(truth, bias, walk_std, noise_std, n_walk, n_noise):
+    """One inertial axis: (the bias after its random-walk step, truth + bias + white noise)."""
+    bias = bias + walk_std * n_walk
+    return bias, truth + bias + noise_std * n_noise
+
+
+def body_acceleration(u, v, r, ud, vd):
+    """What a horizontal accelerometer at the body origin reads: (u' - r v, v' + r u) (3-DOF)."""
+    return ud - r * v, vd + r * u
 
 
 @dataclass(frozen=True)
@@ -117,16 +147,14 @@ class Gnss:
         x, y, psi, u, v, _ = state
         n = self.rng.standard_normal
         ex, ey = self.drift
-        self.drift = (self.drift_a * ex + self.drift_w * n(), self.drift_a * ey + self.drift_w * n())
+        self.drift = (gauss_markov(self.drift_a, self.drift_w, ex, n()), gauss_markov(self.drift_a, self.drift_w, ey, n()))
         if self.in_outage(t):
             return Fix(t, False)
-        c, s = math.cos(psi), math.sin(psi)
-        sp, sv = self.position_std, self.velocity_std
         heading = None
         if self.heading_std is not None:
-            heading = wrap(psi + self.heading_bias + self.heading_std * n())
-        return Fix(t, True, x + ex + sp * n(), y + ey + sp * n(),
-                   u * c - v * s + sv * n(), u * s + v * c + sv * n(), heading)
+            heading = heading_reading(psi, self.heading_bias, self.heading_std, n())
+        return Fix(t, True, *gnss_reading(x, y, psi, u, v, ex, ey, self.position_std, self.velocity_std,
+                                          n(), n(), n(), n()), heading)
 
     def read(self, k: int, t: float, state) -> tuple[Fix, ...]:
         if k % self.every == 0:
@@ -150,8 +178,8 @@ class Inertial:
 
     def read(self, truth: float) -> float:
         n = self.n
-        self.bias += self.walk_std * n()
-        return truth + self.bias + self.noise_std * n()
+        self.bias, out = inertial_reading(truth, self.bias, self.walk_std, self.noise_std, n(), n())
+        return out
 
 
 class Imu:
@@ -159,6 +187,7 @@ class Imu:
 
     def __init__(self, rng: np.random.Generator, period: float, p: dict):
         rate = p["rate"]
+        self.rng = rng
         self.every = every(rate, period, "imu.rate")
         self.gyro = Inertial(rng, rate, p["noise_density"], p["bias0"], p["bias_walk"])
         self.accel = [Inertial(rng, rate, p["accel_noise_density"], b, p["accel_bias_walk"])
@@ -183,7 +212,7 @@ class Compass:
     def read(self, k: int, psi: float) -> float | None:
         if k % self.every:
             return None
-        return wrap(psi + self.bias + self.std * self.rng.standard_normal())
+        return heading_reading(psi, self.bias, self.std, self.rng.standard_normal())
 
 
 class Sensors:

@@ -162,3 +162,96 @@ def test_batch_equals_single_runs_with_thrusters(tmp_path, variant):
             assert batch[key][i] == one[key], (variant, i, key)
         for key in CLOSE:
             assert abs(float(batch[key][i]) - one[key]) <= 1e-9, (variant, i, key)
+
+
+SENSED = """
+[campaign]
+name = "sensed"
+scenario = "cs2-hil"
+controllers = ["paper"]
+runs = 4
+seed = 2
+
+[set]
+"scenario.duration" = 9.0
+"scenario.settle_time" = 3.0
+"sensors.gnss.outage_starts" = [4.0]
+"sensors.gnss.outage_duration" = {outage}
+{heading}
+
+[vary."sensors.gnss.grade"]
+grid = ["rtk", "standard"]
+
+[vary."sensors.seed"]
+integers = [0, 1000000]
+
+[vary."thrusters.surge.time_constant"]
+uniform = [0.5, 1.5]
+relative = true
+also = ["thrusters.surge.time_constant_reverse"]
+
+[vary."autopilot.actuators.rate_scale"]
+log_uniform = [0.5, 2.0]
+
+[vary."plant.overrides.m"]
+uniform = [0.7, 1.3]
+relative = true
+
+[vary."disturbance.scale"]
+uniform = [0.0, 2.0]
+
+[vary."reference"]
+choice = [{{kind = "circle", radius = 4.0, speed = 0.2, center = [4.0, 0.0]}},
+          {{kind = "figure_eight", size = 4.0, period = 90.0}}]
+"""
+# a dual-antenna heading and an outage the estimate coasts through (1 s); a compass, and an
+# outage longer than the estimator's gnss_timeout (3 s): the failsafe's zero set-point, then control again
+SENSED_CASES = {"dual-antenna": dict(outage=1.0, heading=""),
+                "compass-failsafe": dict(outage=3.5, heading='"sensors.heading.source" = "compass"\n'
+                                                             '"sensors.heading.rate" = 20.0')}
+
+
+@pytest.fixture(scope="module", params=list(SENSED_CASES))
+def sensed(request, tmp_path_factory):
+    path = tmp_path_factory.mktemp("sensed") / "sensed.toml"
+    path.write_text(SENSED.format(**SENSED_CASES[request.param]))
+    return request.param, spec.load(path)
+
+
+@pytest.mark.parametrize("variant", VARIANTS)
+def test_batch_equals_single_runs_with_sensors(sensed, variant):
+    """The realistic boat in the batch engine: each boat's sensors (its noise drawn ahead from
+    its single run's generators), the wire's HIL_GPS and HIL_SENSOR, its estimator and the
+    estimate's failsafe, with thrusters: each boat flies its single run's trajectory."""
+    case, camp = sensed
+    if case == "compass-failsafe" and variant in ("periodic", "static-trigger", "los-pid"):
+        pytest.skip("the sensing is the same for every law; its failsafe checked on the others")
+    assert set(camp.paths.values()) == {"batch"}
+    scs = [camp.scenario(i) for i in range(camp.runs)]
+    assert {s.sensors["gnss"]["grade"] for s in scs} == {"rtk", "standard"} and all(s.thrusters for s in scs)
+    batch = simulate(scs, variant)
+    assert not batch["diverged"].any()
+    for i, sc in enumerate(scs):
+        one = single.row(sc, variant)
+        assert set(one) == set(batch)
+        for key in EXACT:
+            assert batch[key][i] == one[key], (variant, i, key)
+        for key in CLOSE + tuple(k for k in one if k.startswith("rms_est_")):
+            assert abs(float(batch[key][i]) - one[key]) <= 1e-9, (variant, i, key)
+        if case == "compass-failsafe":  # the estimate went bad in the outage: a zero set-point, then control
+            counts = inprocess_failsafes(sc, variant)
+            assert counts >= 1, (variant, i)
+
+
+def inprocess_failsafes(sc, variant) -> int:
+    from bridge import inprocess
+    return inprocess.run(sc, variant).counts["autopilot"]["estimator"]["failsafes"]
+
+
+def test_sensors_on_another_schedule_fly_the_single_run_core(tmp_path):
+    """Boats whose sensors differ in rate, latency, outages or heading source cannot share the
+    batch's schedule: their campaign takes the single-run core."""
+    text = SENSED.format(**SENSED_CASES["dual-antenna"]) + '\n[vary."sensors.gnss.latency"]\ngrid = [0.1, 0.2]\n'
+    path = tmp_path / "schedule.toml"
+    path.write_text(text)
+    assert spec.load(path).paths == {"paper": "single"}

@@ -1,6 +1,8 @@
 """Campaigns fly the realistic boat: runs with sensors, the estimator and thrusters go through
-the single-run core (every variant flies the ideal boat in the batch engine); thruster, sensor-grade, mass and path keys are drawn per run;
-a row equals its printed single re-run exactly; the report draws categories per category."""
+the batch engine as the ideal boat's do (runs whose sensors differ in schedule through the
+single-run core); thruster, sensor-grade, mass and path keys are drawn per run; a row equals
+its printed single re-run (the trajectory's figures exactly, the sums of its RMS and means to
+1e-9); the report draws categories per category."""
 from __future__ import annotations
 
 import json
@@ -59,7 +61,8 @@ also = ["plant.overrides.I_z"]
 choice = [{kind = "circle", radius = 4.0, speed = 0.2, center = [4.0, 0.0]},
           {kind = "sinusoid", amplitude = 1.0, wavelength = 15.0, speed = 0.2}]
 """
-RERUN_EQUAL = [k for k in single.METRICS if k not in ("diverged", "wall_time_s", "steps_per_s")]
+RERUN_CLOSE = ("rms_position_error_m", "rms_heading_error_rad", "mean_inter_event_s")  # sums in another order
+RERUN_EQUAL = [k for k in single.METRICS if k not in ("diverged", "wall_time_s", "steps_per_s") + RERUN_CLOSE]
 
 
 def _write(tmp_path, text: str):
@@ -70,7 +73,7 @@ def _write(tmp_path, text: str):
 
 def test_realistic_keys_are_drawn_per_run(tmp_path):
     camp = spec.load(_write(tmp_path, HIL))
-    assert camp.paths == {"noise-aware": "single", "paper": "single"}  # sensors and thrusters
+    assert camp.paths == {"noise-aware": "batch", "paper": "batch"}  # sensors, estimator and thrusters
     for i, d in enumerate(camp.draws):
         sc = camp.scenario(i)
         surge, yaw = sc.thrusters
@@ -104,18 +107,18 @@ def flown(tmp_path_factory):
 
 def test_the_realistic_path_runs_sensors_estimator_thrusters_and_noise_aware(flown):
     out, p = flown
-    assert "hil: 4/4 runs" in p.stderr and "single-run core" in p.stderr  # progress, and which path
+    assert "hil: 4/4 runs" in p.stderr and "batch engine" in p.stderr  # progress, and which path
     rows = pq.read_table(out / "runs.parquet").to_pylist()
     assert sorted((r["controller"], r["run"]) for r in rows) == [(c, i) for c in ("noise-aware", "paper")
                                                                   for i in range(2)]
-    assert all(r["path"] == "single" and r["setpoint_messages"] > 0 for r in rows)
+    assert all(r["path"] == "batch" and r["setpoint_messages"] > 0 for r in rows)
     est = {(r["controller"], r["in.sensors.gnss.grade"]): r["rms_est_x_m"] for r in rows}
     for c in ("noise-aware", "paper"):  # the estimator ran on what the drawn receiver measured
         assert 0 < est[c, "rtk"] < 0.05 < est[c, "standard"]
     assert all(r["saturated_fraction"] is not None and math.isfinite(r["rms_position_error_m"]) for r in rows)
 
 
-def test_a_row_equals_its_printed_single_rerun_exactly(flown):
+def test_a_row_equals_its_printed_single_rerun(flown):
     out, _ = flown
     rows = pq.read_table(out / "runs.parquet").to_pylist()
     command = next(c for c in (out / "worst" / "commands.txt").read_text().splitlines() if "noise-aware" in c)
@@ -126,8 +129,10 @@ def test_a_row_equals_its_printed_single_rerun_exactly(flown):
     m = json.loads((out / "worst" / words[-1].rsplit("/", 1)[-1] / "metrics.json").read_text())
     run = int(words[2].rsplit("run", 1)[1].removesuffix(".toml"))
     row = next(r for r in rows if r["controller"] == "noise-aware" and r["run"] == run)
-    for key in RERUN_EQUAL + [k for k in row if k.startswith("rms_est_")]:
-        assert row[key] == m[key], key  # tolerance 0: the same core on the same scenario
+    for key in RERUN_EQUAL:
+        assert row[key] == m[key], key  # the same kernels on the same scenario: the same trajectory
+    for key in RERUN_CLOSE + tuple(k for k in row if k.startswith("rms_est_")):
+        assert abs(row[key] - m[key]) <= 1e-9, key
 
 
 def test_categories_are_drawn_per_category(flown):
@@ -141,7 +146,7 @@ def test_categories_are_drawn_per_category(flown):
 
 def test_the_packaged_realistic_campaign_is_the_issues(tmp_path):
     """bridge/campaigns/realistic.toml: >= 2,000 runs of 200 s of cs2-hil, every run on the
-    single-run core, the variations asked for. Variants and keys the autopilot does not have yet
+    batch engine, the variations asked for. Variants and keys the autopilot does not have yet
     (the actuator-aware ones) are left out of the copy loaded here, not out of the file."""
     path = CAMPAIGNS / "realistic.toml"
     doc = load_toml(path)
@@ -162,7 +167,7 @@ def test_the_packaged_realistic_campaign_is_the_issues(tmp_path):
         assert "autopilot" in exc.key, exc
         text = re.sub(r'\[vary\."autopilot\.actuators\.\w+"\]\nlog_uniform = \[0\.5, 2\.0\]\n', "", text)
         camp = spec.load(_write(tmp_path, text))
-    assert set(camp.paths.values()) == {"single"} and camp.scenario(0).duration == 200.0
+    assert set(camp.paths.values()) == {"batch"} and camp.scenario(0).duration == 200.0
     assert {d["sensors.gnss.grade"] for d in camp.draws} == {"rtk", "standard"}
     assert {d["reference"]["kind"] for d in camp.draws} == {"circle", "sinusoid", "figure_eight"}
 

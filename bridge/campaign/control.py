@@ -6,10 +6,11 @@
 Each boat's controller and triggers are built as its single run builds them
 (`autopilot.node.build_autopilot`) and their arrays stacked into rows, one row per boat; nothing here is an
 equation. A boat therefore computes exactly what its single run computes, bit for bit, with
-two differences by design: the single form's guards against non-finite input (fault
+one difference by design: the single form's guards against non-finite input (fault
 counting, clamping beyond 1e6 m) are not run (a boat whose telemetry leaves the wire's
-limits is marked diverged by the engine), and ``dt`` is not clamped to ``dt_max`` (the
-campaign refuses a sample period above it).
+limits is marked diverged by the engine). The law's interval is clamped to ``dt_max`` as the
+single form clamps it (`autopilot.command_filter.law_interval`): after an estimate failsafe
+of the realistic boat the gap since the last control step is longer.
 """
 from __future__ import annotations
 
@@ -19,12 +20,14 @@ import numpy as np
 
 from autopilot.actuator_model import actuators_applied
 from autopilot.backstepping import PSI_E, law
-from autopilot.jit import kernel
-from autopilot.los_pid import PSI_E as LOS_PSI_E, LosPid, los_pid_law
+from autopilot.command_filter import law_interval
+from autopilot.jit import jitable, kernel
+from autopilot.los_pid import DT_MAX as LOS_DT_MAX, PSI_E as LOS_PSI_E, LosPid, los_pid_law
 from autopilot.trigger import DYNAMIC, NOISE_AWARE, STATIC, dynamic_decide, noise_aware_decide, static_decide
 from autopilot.node import build_autopilot
 from bridge.scenario import Scenario
 
+jitable(law_interval, inline=True)
 
 
 @kernel(inline=True)
@@ -51,18 +54,21 @@ def _triggers(kind, PU, SU, PR, SR, i, ou, orr, hu, hr, t, dt, fu, fr):
 
 @kernel
 def control(i, t, dt, x, y, psi, u, v, r, xr, yr, xdr, ydr, los, P, PST, K, N, ST, WU, WR, S, AP, AS, SIG,
-            hu, hr, kind, PU, SU, PR, SR, fu, fr):
+            hu, hr, kind, PU, SU, PR, SR, fu, fr, dt_max):
     """One sample of boat ``i``'s controller and triggers on its telemetry (x .. r) and reference
-    (xr, yr, xdr, ydr); the arguments after ``ydr`` are ``BatchAutopilot.arrays``. Writes the
-    channels that fired into ``fu``, ``fr`` and the held commands into ``hu``, ``hr``."""
+    (xr, yr, xdr, ydr), ``dt`` after its last (the law integrates over it clamped to its
+    ``dt_max``, the triggers over all of it, as ``Autopilot.step``); the arguments after ``ydr`` are
+    ``BatchAutopilot.arrays``. Writes the channels that fired into ``fu``, ``fr`` and the held
+    commands into ``hu``, ``hr``."""
+    dt_law = law_interval(dt, dt_max[i])
     if los:
-        ou, orr, _ = los_pid_law(P[i], PST[i], SIG[i], xr, yr, x - xr, y - yr, psi, u, v, r, xdr, ydr, dt)
+        ou, orr, _ = los_pid_law(P[i], PST[i], SIG[i], xr, yr, x - xr, y - yr, psi, u, v, r, xdr, ydr, dt_law)
     else:
         tau_u = tau_r = 0.0
-        if AP.shape[0] > 0 and dt > 0.0:  # the -aw variants: the actuator model of each boat (rows surge, yaw)
-            tau_u, tau_r = actuators_applied(AP[i], AS[i], hu[i], hr[i], dt)
+        if AP.shape[0] > 0 and dt_law > 0.0:  # the -aw variants: the actuator model of each boat (rows surge, yaw)
+            tau_u, tau_r = actuators_applied(AP[i], AS[i], hu[i], hr[i], dt_law)
         ou, orr = law(K[i], N[i], ST[i], WU[i], WR[i], S[i], SIG[i], xr, yr, x - xr, y - yr, psi, u, v, r,
-                      xdr, ydr, dt, hu[i], hr[i], tau_u, tau_r)
+                      xdr, ydr, dt_law, hu[i], hr[i], tau_u, tau_r)
     _triggers(kind, PU, SU, PR, SR, i, ou, orr, hu, hr, t, dt, fu, fr)
 
 
@@ -105,5 +111,6 @@ class BatchAutopilot:
         self.held_r = np.zeros(n)
         self.fired_u = np.zeros(n, dtype=np.bool_)
         self.fired_r = np.zeros(n, dtype=np.bool_)
+        self.dt_max = np.array([LOS_DT_MAX if los else s.gains.dt_max for s in scenarios])
         self.arrays = (los, *pid, *backstepping, sig, self.held_u, self.held_r, kind, *triggers,
-                       self.fired_u, self.fired_r)
+                       self.fired_u, self.fired_r, self.dt_max)

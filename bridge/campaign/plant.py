@@ -28,8 +28,8 @@ for _fn in (dynamics.fossen_accel, dynamics.paper_eq7_accel, disturbance.sines, 
     jitable(_fn, inline=True)
 for _fn in (dynamics.rates, dynamics.rk4_step):
     jitable(_fn)
-rk4_step, sines, erf_saturation, thruster_step = (dynamics.rk4_step, disturbance.sines, saturation.erf_saturation,
-                                                  thrusters.thruster_step)
+rates, rk4_step, sines, erf_saturation, thruster_step = (dynamics.rates, dynamics.rk4_step, disturbance.sines,
+                                                         saturation.erf_saturation, thrusters.thruster_step)
 
 
 def _parts(d) -> list[Sinusoids]:
@@ -130,3 +130,14 @@ class BatchPlant:
         """What ``advance`` takes after its step arguments."""
         return (self.model, self.K, self.current, self.V, self.tau, self.A, self.W, self.P, self.NC, self.X,
                 self.dt, self.thrust, self.TH, self.F, self.phi, self.bounds)
+
+
+@kernel(inline=True)
+def body_rates(i, t, model, K, current, V, tau, A, W, P, NC, X):
+    """(u', v') of boat ``i`` now, with its applied force and the sea at ``t``
+    (``Plant.acceleration``'s derivative: what its accelerometer feels)."""
+    _, _, psi, u, v, r = X[i]
+    du, dv, dr = _disturbance(A, W, P, NC, i, t)
+    _, _, ud, vd, _ = rates(model, K[i], current[i], V[i, 0], V[i, 1], psi, u, v, r, tau[i, 0] + du, dv,
+                            tau[i, 1] + dr)
+    return ud, vd

@@ -30,9 +30,10 @@ that run i walks as i mod (grid size). Every run's scenario is validated as a sc
 is: a mistake names the campaign file, the key (and the run) and stops before anything runs.
 
 Each controller's runs take one of two paths (`paths`): the batch engine
-(bridge.campaign.engine, many boats at once) when no run has [sensors]
-(every controller variant has its batch form); otherwise the single-run core (bridge.campaign.single: the
-nodes of `msv-hil run --transport inprocess`, one run after another).
+(bridge.campaign.engine, many boats at once, on ground truth or on the boat's sensors and
+estimator: every controller variant has its batch form) when it can fly every run
+(`engine.refusal`: the runs' sensors share their schedule); otherwise the single-run core
+(bridge.campaign.single: the nodes of `msv-hil run --transport inprocess`, one run after another).
 """
 from __future__ import annotations
 
@@ -400,7 +401,7 @@ def validate_runs(camp: Campaign) -> dict:
             check_uniform([first, sc])
         except ValueError as exc:
             raise ConfigError(camp.file, "vary", str(exc)) from None
-        if batchable and refusal([sc]) is not None:
+        if batchable and refusal([first, sc]) is not None:
             batchable = False
     return {c: "batch" if batchable else "single" for c in camp.controllers}
 

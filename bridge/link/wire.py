@@ -104,8 +104,43 @@ def sensor_fields(time_usec: int, gyro: float | None, accel: tuple[float, float]
     if compass is not None:
         updated |= MAG_UPDATED
         heading = compass
-    bx, by = MAG_HORIZONTAL_GAUSS * math.cos(heading), -MAG_HORIZONTAL_GAUSS * math.sin(heading)
+    bx, by = magnetic_field(heading)
     return (time_usec, ax, ay, 0.0, 0.0, 0.0, z, bx, by, 0.0, 0.0, 0.0, 0.0, 0.0, updated, 0)
+
+
+# The conversions of the sensors' messages, plain functions of numbers: the codec's frames
+# use them, and a campaign's batch compiles them into its loop over boats
+# (bridge.campaign.sensing; the float32 of HIL_SENSOR's fields is pymavlink's packing there).
+def magnetic_field(heading: float) -> tuple[float, float]:
+    """The horizontal field (xmag, ymag, gauss) in the body frame of a compass heading."""
+    return MAG_HORIZONTAL_GAUSS * math.cos(heading), -MAG_HORIZONTAL_GAUSS * math.sin(heading)
+
+
+def compass_heading(bx: float, by: float) -> float:
+    """The heading (rad) of a horizontal field (xmag, ymag) in the body frame."""
+    return math.atan2(-by, bx)
+
+
+def gnss_integers(lat: float, lon: float, vn: float, ve: float, heading: float) -> tuple:
+    """HIL_GPS's lat, lon (1e-7 deg), vn, ve (cm/s) and yaw (cdeg, 1..36000; 0: none, for a
+    heading of NaN) of a fix."""
+    yaw = 0
+    if heading == heading:
+        yaw = int(round(math.degrees(heading) * 100)) % 36000
+        if yaw == 0:
+            yaw = 36000
+    return int(round(lat * 1e7)), int(round(lon * 1e7)), _cms(vn), _cms(ve), yaw
+
+
+def gnss_local(lat_e7: int, lon_e7: int, vn_cms: int, ve_cms: int, yaw: int, lat0: float, lon0: float) -> tuple:
+    """A 3-D fix's HIL_GPS fields -> (x, y) NED about (lat0, lon0), (vn, ve) m/s and the heading
+    in (-pi, pi] (NaN: yaw 0, none)."""
+    x, y = to_local(lat_e7 * 1e-7, lon_e7 * 1e-7, (lat0, lon0))
+    heading = math.nan
+    if yaw != 0:
+        h = math.radians(yaw * 0.01)
+        heading = math.atan2(math.sin(h), math.cos(h))
+    return x, y, vn_cms * 0.01, ve_cms * 0.01, heading
 
 
 def gnss_fields(time_usec: int, fix_type: int, lat: float, lon: float, vn: float, ve: float,
@@ -113,10 +148,10 @@ def gnss_fields(time_usec: int, fix_type: int, lat: float, lon: float, vn: float
     """HIL_GPS's fields in declared order: lat/lon (deg), NED velocity (m/s), heading (rad or None)."""
     vel = math.hypot(vn, ve)
     cog = int(round(math.degrees(math.atan2(ve, vn)) * 100)) % 36000
-    yaw = 0 if heading is None else (int(round(math.degrees(heading) * 100)) % 36000 or 36000)
+    lat_e7, lon_e7, vn_cms, ve_cms, yaw = gnss_integers(lat, lon, vn, ve, math.nan if heading is None else heading)
     sats = 0 if fix_type == _NO_FIX else 20
-    return (time_usec, fix_type, int(round(lat * 1e7)), int(round(lon * 1e7)), 0, 80, 120,
-            min(65535, int(round(vel * 100))), _cms(vn), _cms(ve), 0, cog, sats, 0, yaw)
+    return (time_usec, fix_type, lat_e7, lon_e7, 0, 80, 120, min(65535, int(round(vel * 100))), vn_cms, ve_cms, 0,
+            cog, sats, 0, yaw)
 
 
 def _cms(v: float) -> int:
@@ -440,7 +475,7 @@ def read_sensors(m) -> SensorSample | None:
         bx, by = m.xmag, m.ymag
         if not (math.isfinite(bx) and math.isfinite(by)) or bx * bx + by * by < 1e-6:
             return None
-        compass = math.atan2(-by, bx)
+        compass = compass_heading(bx, by)
     if m.time_usec > MAX_TIME_USEC:
         return None
     return SensorSample(m.time_usec, gyro, accel, compass)
@@ -454,13 +489,11 @@ def read_gnss(m, origin: tuple[float, float]) -> GnssFix | None:
         return None
     if m.fix_type < mavlink.GPS_FIX_TYPE_3D_FIX:
         return GnssFix(m.time_usec, False, 0.0, 0.0, 0.0, 0.0, None)
-    x, y = to_local(m.lat * 1e-7, m.lon * 1e-7, origin)
+    x, y, vn, ve, heading = gnss_local(m.lat, m.lon, m.vn, m.ve, m.yaw, *origin)
     lim = TELEMETRY_LIMITS[0]
     if not (-lim <= x <= lim and -lim <= y <= lim):
         return None
-    heading = None if m.yaw == 0 else math.radians(m.yaw * 0.01)
-    return GnssFix(m.time_usec, True, x, y, m.vn * 0.01, m.ve * 0.01,
-                   None if heading is None else math.atan2(math.sin(heading), math.cos(heading)))
+    return GnssFix(m.time_usec, True, x, y, vn, ve, None if heading != heading else heading)
 
 
 def read_setpoint(m, scale_u: float, scale_r: float) -> Setpoint | None:
