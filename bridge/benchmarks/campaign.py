@@ -3,9 +3,10 @@
 in-process run (`msv-hil run --transport inprocess`) measured in the same run; the
 memory a boat takes in the batch (tracemalloc's peak over a 1,000-boat batch); and the
 batch engine on the boat with thrusters and ground-truth sensing (cs2-hil-truth under
-`paper-aw`, 1,000 boats in one process); and the single-run core path a realistic campaign
-takes (cs2-hil with sensors, estimator and thrusters under `noise-aware-aw`,
-`bridge.campaign.single`), per process.
+`paper-aw`, 1,000 boats in one process); and the realistic boat a realistic campaign flies
+(cs2-hil with sensors, estimator and thrusters under `noise-aware-aw`): on the batch engine,
+1,000 boats (each its own sensor seed) in one process, and on the single-run core
+(`bridge.campaign.single`, the path of boats whose sensors differ in schedule) beside it.
 
     python -m bridge.benchmarks.campaign [--quick]
 """
@@ -106,12 +107,22 @@ def thrusters_rate(quick: bool = False, n: int = 1000) -> dict:
     return {"boats": n, "samples": sc.samples, "boat_steps_per_s": n * sc.samples / (time.perf_counter() - t0)}
 
 
-def realistic_rate(quick: bool = False) -> dict:
-    """Boat-steps/s of the single-run core path on cs2-hil (what realistic.toml flies)."""
-    sc = load("cs2-hil").with_duration(20.0 if quick else 60.0, settle_time=10.0)
+def realistic_rate(quick: bool = False, n: int = 1000) -> dict:
+    """Boat-steps/s on cs2-hil (what realistic.toml flies): the batch engine over ``n`` boats,
+    each with its own sensor seed, and the single-run core over two runs."""
+    sc = load("cs2-hil")
+    sc = sc.with_duration(_samples(n, quick) * sc.sensor_period, settle_time=0.0)
+    boats = [dataclasses.replace(sc, sensors={**sc.sensors, "seed": i}) for i in range(n)]
+    simulate(boats[:2], "noise-aware-aw")  # loaded
     t0 = time.perf_counter()
-    simulate_single([sc, sc], "noise-aware-aw")
-    return {"boats": 2, "duration_s": sc.duration, "boat_steps_per_s": 2 * sc.samples / (time.perf_counter() - t0)}
+    simulate(boats, "noise-aware-aw")
+    batch = n * sc.samples / (time.perf_counter() - t0)
+    one = load("cs2-hil").with_duration(20.0 if quick else 60.0, settle_time=10.0)
+    t0 = time.perf_counter()
+    simulate_single([one, one], "noise-aware-aw")
+    return {"boats": n, "samples": sc.samples, "boat_steps_per_s": batch, "single_core_runs": 2,
+            "single_core_duration_s": one.duration,
+            "single_core_boat_steps_per_s": 2 * one.samples / (time.perf_counter() - t0)}
 
 
 def report_lines(v: dict) -> list[str]:
@@ -131,10 +142,11 @@ def report_lines(v: dict) -> list[str]:
                   f"{t['boats']:,} boats in one process: {t['boat_steps_per_s']:,.0f} boat-steps/s."]
     if "realistic" in v:
         r = v["realistic"]
-        lines += ["", f"The realistic boat (cs2-hil: sensors, estimator, thrusters; `noise-aware-aw`) on the "
-                  f"single-run core path (`bridge.campaign.single`), {r['boats']} runs of {r['duration_s']:g} s in one "
-                  f"process: {r['boat_steps_per_s']:,.0f} boat-steps/s, {r['boat_steps_per_s'] / v['best_boat_steps_per_s']:.3f} "
-                  "of the ideal boat's best batch figure."]
+        lines += ["", f"The realistic boat (cs2-hil: sensors, estimator, thrusters; `noise-aware-aw`), batch engine, "
+                  f"{r['boats']:,} boats (each its own sensor seed) in one process: {r['boat_steps_per_s']:,.0f} "
+                  f"boat-steps/s, {r['boat_steps_per_s'] / v['best_boat_steps_per_s']:.3f} of the ideal boat's best "
+                  f"batch figure; on the single-run core (`bridge.campaign.single`, {r['single_core_runs']} runs of "
+                  f"{r['single_core_duration_s']:g} s): {r['single_core_boat_steps_per_s']:,.0f} boat-steps/s."]
     return lines
 
 

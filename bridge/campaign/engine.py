@@ -2,11 +2,14 @@
 
 Per sample, for every boat: record the true state, encode it as the wire does (float32
 pose and body rates, the heading through a float32 quaternion, the clock in integer
-microseconds), run the autopilot on it, and on a transmission apply the set-point as the
-wire carries it (``phi / S`` clipped to +-1 in float32, times S); then integrate
-``sensor_every`` RK4 steps with the command held. The metrics of `bridge.results.metrics`
-are accumulated on the way (no time series of a boat is kept: memory stays a few kB per boat,
-and the part's clock, `wire_clock`, 40 bytes a sample). It is
+microseconds), or, on the realistic boat, let its sensors read it, their readings cross the
+wire and its estimator take them (`bridge.campaign.sensing`); run the autopilot on it (while
+the estimate is not healthy, one zero set-point and nothing else, as `autopilot.node`), and
+on a transmission apply the set-point as the wire carries it (``phi / S`` clipped to +-1 in
+float32, times S); then integrate ``sensor_every`` RK4 steps with the command held. The
+metrics of `bridge.results.metrics` are accumulated on the way (no time series of a boat is
+kept: memory stays a few kB per boat, and the part's clock, `wire_clock`, 32 bytes a sample).
+It is
 one compiled loop (``_fly``) that flies each boat a chunk of samples before the next: boats
 are independent, so the order changes nothing but the cache.
 

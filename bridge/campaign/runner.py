@@ -34,7 +34,7 @@ from bridge.campaign.engine import simulate
 from bridge.config import ConfigError
 
 PATHS = {"batch": "batch engine (many boats at once)",
-         "single": "single-run core (sensors or thrusters; one run at a time)"}
+         "single": "single-run core (sensors on differing schedules; one run at a time)"}
 LOST_FINAL_ERROR_M = 1.0  # a run that ends farther than this from its reference lost the track
 
 

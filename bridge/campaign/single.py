@@ -1,4 +1,5 @@
-"""The runs a campaign cannot give the batch engine, flown one by one by the single-run core.
+"""The runs a campaign cannot give the batch engine (sensing boats whose sensors differ in
+schedule, `bridge.campaign.sensing.refusal`), flown one by one by the single-run core.
 
 Each run is `bridge.inprocess.run(scenario, controller)`, exactly what
 `msv-hil run SCENARIO --controller C --transport inprocess` executes: the plant node with its
@@ -6,7 +7,8 @@ sensors and thrusters, the autopilot node with its estimator and every variant o
 `autopilot.variants.VARIANTS`, joined by the MAVLink codec. Its metrics are
 `bridge.results.metrics` (one home per metric), cut to the columns the batch engine writes
 (`engine.METRICS`) plus the estimator's RMS, so that a campaign's table does not depend on
-which path flew a row, and a row equals its printed single re-run exactly.
+which path flew a row, and a row of this path equals its printed single re-run exactly. The
+tests hold the batch engine to these rows (tests/test_campaign_batch.py).
 """
 from __future__ import annotations
 
