@@ -159,24 +159,26 @@ def predict(s, P, W, a, c, t):
     s[U] = u + (ax - s[BX] + r * v) * dt
     s[V] = v + (ay - s[BY] - r * u) * dt
     FP, A = W[1], W[2]
+    _product(F, P, FP, False)
+    _product(FP, F, A, True)
     for i in range(N):
-        for j in range(N):
-            acc = 0.0
-            for k in range(N):
-                acc += F[i, k] * P[k, j]
-            FP[i, j] = acc
-    for i in range(N):
-        for j in range(N):
-            acc = 0.0
-            for k in range(N):
-                acc += FP[i, k] * F[j, k]
-            A[i, j] = acc
         A[i, i] += c[i] * dt
     for i in range(N):
         for j in range(N):
             P[i, j] = 0.5 * (A[i, j] + A[j, i])
     if c[TAU_OUT] > 0.0:
         _predict_output(s, a, c, dt, r, ax - s[BX], ay - s[BY])
+
+
+@kernel(inline=True)
+def _product(L, R, out, transposed):
+    """out = L R (R^T when ``transposed``), 8 x 8, each entry summed over k in order."""
+    for i in range(N):
+        for j in range(N):
+            acc = 0.0
+            for k in range(N):
+                acc += L[i, k] * (R[j, k] if transposed else R[k, j])
+            out[i, j] = acc
 
 
 @kernel(inline=True)

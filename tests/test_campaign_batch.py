@@ -238,14 +238,15 @@ def test_batch_equals_single_runs_with_sensors(sensed, variant):
             assert batch[key][i] == one[key], (variant, i, key)
         for key in CLOSE + tuple(k for k in one if k.startswith("rms_est_")):
             assert abs(float(batch[key][i]) - one[key]) <= 1e-9, (variant, i, key)
-        if case == "compass-failsafe":  # the estimate went bad in the outage: a zero set-point, then control
-            counts = inprocess_failsafes(sc, variant)
-            assert counts >= 1, (variant, i)
 
 
-def inprocess_failsafes(sc, variant) -> int:
+def test_the_failsafe_case_goes_through_a_failsafe(sensed):
+    """The compass case's outage outlasts the estimator's gnss_timeout: the single run stops the
+    boat (the estimate failsafe) and resumes, so the batch above was held to that path too."""
     from bridge import inprocess
-    return inprocess.run(sc, variant).counts["autopilot"]["estimator"]["failsafes"]
+    case, camp = sensed
+    counts = inprocess.run(camp.scenario(0), "paper").counts["autopilot"]["estimator"]
+    assert (counts["failsafes"] >= 1) == (case == "compass-failsafe"), counts
 
 
 def test_sensors_on_another_schedule_fly_the_single_run_core(tmp_path):
