@@ -30,7 +30,7 @@ Compiled kernels over the filter's arrays (`autopilot.jit`): `s` (8), `P` (8 x 8
 scratch `W` (3 x 8 x 8), `a` (the rest of its state: `A_FIELDS`) and its constants `c`
 (`C_FIELDS`). `Estimator` holds them for one boat; a campaign's batch stacks one row per
 boat and calls the same kernels (`bridge.campaign.sensing`). The matrix products are loops
-in a fixed order (8 x 8: a few hundred multiply-adds, under a microsecond); see
+in a fixed order (512 multiply-adds for each 8 x 8 product; a step is a few microseconds); see
 docs/estimator.md for why not a library.
 """
 from __future__ import annotations

@@ -63,8 +63,9 @@ TRIGGER_KIND = {"periodic": "periodic", "static-trigger": "static", "noise-aware
 
 
 def sample_interval(t_prev: float | None, t: float) -> float:
-    """Time since the previous sample: 0 at the first, and for a repeated or backwards time
-    stamp or NaN (the integrators do not move)."""
+    """Time since the previous sample: 0 at the first (``t_prev`` None, or NaN as a campaign's
+    batch engine, which compiles this function, keeps it), and for a repeated or backwards
+    time stamp or NaN (the integrators do not move)."""
     if t_prev is None:
         return 0.0
     dt = t - t_prev

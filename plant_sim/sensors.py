@@ -43,6 +43,13 @@ def wrap(angle: float) -> float:
     return a - math.pi
 
 
+# Normal draws per reading, in the order the classes below take them (a campaign's batch
+# takes them ahead, bridge.campaign.sensing, and checks that it used exactly these):
+GNSS_DRIFT_DRAWS = 2  # every fix: the drift's step, North then East (also in an outage)
+GNSS_FIX_DRAWS = 4  # a fix outside an outage: position North, East, velocity North, East (after the heading's one)
+HEADING_DRAWS = 1  # a dual-antenna heading with the fix, or a compass reading
+IMU_DRAWS = 6  # gyro walk, gyro noise, then each accelerometer axis walk, noise
+
 # The sensors' equations, plain functions of numbers (the noise samples `n*` drawn by the
 # caller in the order the classes below draw them): the single run's classes call them, and
 # a campaign's batch compiles them into its loop over boats (bridge.campaign.sensing).

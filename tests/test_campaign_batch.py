@@ -175,9 +175,7 @@ seed = 2
 [set]
 "scenario.duration" = 9.0
 "scenario.settle_time" = 3.0
-"sensors.gnss.outage_starts" = [4.0]
-"sensors.gnss.outage_duration" = {outage}
-{heading}
+{set}
 
 [vary."sensors.gnss.grade"]
 grid = ["rtk", "standard"]
@@ -204,55 +202,93 @@ uniform = [0.0, 2.0]
 choice = [{{kind = "circle", radius = 4.0, speed = 0.2, center = [4.0, 0.0]}},
           {{kind = "figure_eight", size = 4.0, period = 90.0}}]
 """
-# a dual-antenna heading and an outage the estimate coasts through (1 s); a compass, and an
-# outage longer than the estimator's gnss_timeout (3 s): the failsafe's zero set-point, then control again
-SENSED_CASES = {"dual-antenna": dict(outage=1.0, heading=""),
-                "compass-failsafe": dict(outage=3.5, heading='"sensors.heading.source" = "compass"\n'
-                                                             '"sensors.heading.rate" = 20.0')}
+# (the [set] lines, the variants flown): a dual-antenna heading and an outage the estimate
+# coasts through (1 s); a compass, and an outage longer than the estimator's gnss_timeout
+# (3 s): the failsafe's zero set-point, then control again; telemetry at 20 Hz (5 plant steps
+# a sample), the IMU at 20 Hz and an outage that ends between two clocks' roundings of a
+# fix's time (1.1 + 1.8 s); an accelerometer so noisy that the autopilot refuses some HIL_SENSOR
+SENSED_CASES = {
+    "dual-antenna": ('"sensors.gnss.outage_starts" = [4.0]\n"sensors.gnss.outage_duration" = 1.0', VARIANTS),
+    "compass-failsafe": ('"sensors.gnss.outage_starts" = [4.0]\n"sensors.gnss.outage_duration" = 3.5\n'
+                         '"sensors.heading.source" = "compass"\n"sensors.heading.rate" = 20.0',
+                         ("paper", "no-sat-comp", "noise-aware", "paper-aw", "noise-aware-aw")),
+    "20-hz-outage-edge": ('"scenario.sensor_every" = 5\n"sensors.imu.rate" = 20.0\n'
+                          '"sensors.gnss.outage_starts" = [1.1]\n"sensors.gnss.outage_duration" = 1.8',
+                          ("paper", "noise-aware-aw")),
+    "refused-readings": ('"sensors.imu.accel_noise_density" = 5.0', ("paper", "noise-aware-aw")),
+}
 
 
-@pytest.fixture(scope="module", params=list(SENSED_CASES))
-def sensed(request, tmp_path_factory):
-    path = tmp_path_factory.mktemp("sensed") / "sensed.toml"
-    path.write_text(SENSED.format(**SENSED_CASES[request.param]))
-    return request.param, spec.load(path)
+@pytest.fixture(scope="module")
+def sensed_campaigns(tmp_path_factory):
+    out = {}
+    for case, (lines, _) in SENSED_CASES.items():
+        path = tmp_path_factory.mktemp("sensed") / f"{case}.toml"
+        path.write_text(SENSED.format(set=lines))
+        out[case] = spec.load(path)
+    return out
 
 
-@pytest.mark.parametrize("variant", VARIANTS)
-def test_batch_equals_single_runs_with_sensors(sensed, variant):
+@pytest.mark.parametrize("case, variant", [(c, v) for c, (_, vs) in SENSED_CASES.items() for v in vs])
+def test_batch_equals_single_runs_with_sensors(sensed_campaigns, case, variant):
     """The realistic boat in the batch engine: each boat's sensors (its noise drawn ahead from
-    its single run's generators), the wire's HIL_GPS and HIL_SENSOR, its estimator and the
-    estimate's failsafe, with thrusters: each boat flies its single run's trajectory."""
-    case, camp = sensed
-    if case == "compass-failsafe" and variant in ("periodic", "static-trigger", "los-pid"):
-        pytest.skip("the sensing is the same for every law; its failsafe checked on the others")
+    its single run's generators), the wire's HIL_GPS and HIL_SENSOR and what the autopilot
+    refuses of them, its estimator and the estimate's failsafe, with thrusters: each boat
+    flies its single run's trajectory."""
+    camp = sensed_campaigns[case]
     assert set(camp.paths.values()) == {"batch"}
     scs = [camp.scenario(i) for i in range(camp.runs)]
     assert {s.sensors["gnss"]["grade"] for s in scs} == {"rtk", "standard"} and all(s.thrusters for s in scs)
     batch = simulate(scs, variant)
-    assert not batch["diverged"].any()
     for i, sc in enumerate(scs):
         one = single.row(sc, variant)
         assert set(one) == set(batch)
         for key in EXACT:
-            assert batch[key][i] == one[key], (variant, i, key)
+            assert batch[key][i] == one[key] or (key == "final_position_error_m" and one[key] is None
+                                                 and math.isnan(batch[key][i])), (variant, i, key)
         for key in CLOSE + tuple(k for k in one if k.startswith("rms_est_")):
             assert abs(float(batch[key][i]) - one[key]) <= 1e-9, (variant, i, key)
 
 
-def test_the_failsafe_case_goes_through_a_failsafe(sensed):
-    """The compass case's outage outlasts the estimator's gnss_timeout: the single run stops the
-    boat (the estimate failsafe) and resumes, so the batch above was held to that path too."""
+@pytest.mark.parametrize("case", ["compass-failsafe", "refused-readings", "20-hz-outage-edge"])
+def test_the_sensed_cases_go_where_they_say(sensed_campaigns, case):
+    """Each case takes the path it is there for, in the single run the batch is held to: the
+    compass case's estimate fails safe in the outage (the estimator's gnss_timeout, 3 s) and
+    control resumes after it; the noisy accelerometer's HIL_SENSOR is refused now and then; the
+    20 Hz case's outage ends on a fix time that the plant's clock and k times the sample period
+    round differently."""
     from bridge import inprocess
-    case, camp = sensed
-    counts = inprocess.run(camp.scenario(0), "paper").counts["autopilot"]["estimator"]
-    assert (counts["failsafes"] >= 1) == (case == "compass-failsafe"), counts
+    sc = sensed_campaigns[case].scenario(0)
+    result = inprocess.run(sc, "paper")
+    counts = result.counts["autopilot"]
+    if case == "compass-failsafe":
+        assert counts["estimator"]["failsafes"] >= 1
+        assert (result.log["t"] > 4.0 + 3.5 + 0.5).sum() > 50  # steering again after the outage
+    elif case == "refused-readings":
+        assert 0 < counts["refused"]["non-finite or out-of-range telemetry"] < sc.samples // 2
+    else:
+        k = round(2.9 / sc.sensor_period)
+        end = 1.1 + 1.8
+        assert (k * sc.sensor_every) * sc.dt < end <= k * sc.sensor_period  # the edge, as the plant sees it
+
+
+def test_batch_equals_single_runs_with_gaps_longer_than_dt_max():
+    """Samples further apart than controller.dt_max: the laws integrate over dt_max in the batch
+    as in the single run (`autopilot.command_filter.law_interval`), the triggers over the gap."""
+    import dataclasses
+    from bridge.scenario import load
+    sc = load("paper").with_duration(8.0, 2.0)
+    sc = dataclasses.replace(sc, gains=dataclasses.replace(sc.gains, dt_max=0.004))
+    for variant in ("paper", "los-pid", "noise-aware-aw"):
+        batch, one = simulate([sc], variant), single.row(sc, variant)
+        for key in EXACT:
+            assert batch[key][0] == one[key], (variant, key)
 
 
 def test_sensors_on_another_schedule_fly_the_single_run_core(tmp_path):
     """Boats whose sensors differ in rate, latency, outages or heading source cannot share the
     batch's schedule: their campaign takes the single-run core."""
-    text = SENSED.format(**SENSED_CASES["dual-antenna"]) + '\n[vary."sensors.gnss.latency"]\ngrid = [0.1, 0.2]\n'
+    text = SENSED.format(set="") + '\n[vary."sensors.gnss.latency"]\ngrid = [0.1, 0.2]\n'
     path = tmp_path / "schedule.toml"
     path.write_text(text)
     assert spec.load(path).paths == {"paper": "single"}

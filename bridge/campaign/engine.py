@@ -30,15 +30,17 @@ from bridge.campaign.control import BatchAutopilot, control
 from bridge.campaign import sensing
 from bridge.campaign.plant import BatchPlant, advance, body_rates
 from bridge.campaign.reference import BatchReference
-from bridge.campaign.sensing import BatchSensing, sense
+from bridge.campaign.sensing import HEALTHY, IMU_EVERY, UNHEALTHY, BatchSensing, sense
 from autopilot.estimator import output
-from autopilot.jit import kernel
+from autopilot.jit import jitable, kernel
 from autopilot.reference import reference_at
+from autopilot.variants import sample_interval
 from bridge.link.wire import TELEMETRY_LIMITS, phi_scale, usec
 from bridge.results import ESTIMATE_KEYS, SATURATED_SHARE
 from bridge.scenario import Scenario
 from plant_sim.saturation import erf_saturation
 
+jitable(sample_interval, inline=True)
 _ACC = ("max_tau_u", "max_tau_r", "saturated", "sum_e2", "max_e", "err", "sum_psi2", "n_psi", "setpoints", "n_after",
         "logged", "est_x", "est_y", "est_psi", "est_u", "est_v", "est_r", "n_est")
 (MAX_TAU_U, MAX_TAU_R, SATURATED, SUM_E2, MAX_E, ERR, SUM_PSI2, N_PSI, SETPOINTS, N_AFTER, LOGGED, EST,
@@ -168,7 +170,8 @@ def _fly(k0, k1, clock, every, codes, params, plant, autopilot, sensed, sensors,
     """Samples ``k0`` to ``k1`` of every boat, one boat after the other (its rows stay in the
     cache): at each, its record and telemetry (``_observe``), on the realistic boat
     (``sensed``) its sensors and estimator instead (``sensing.sense``: while the estimate is
-    not healthy one zero set-point and nothing else, as `autopilot.node` does), its reference
+    not healthy one zero set-point and nothing else, and nothing at all for a sample whose
+    HIL_SENSOR the autopilot refuses, as `autopilot.node` does), its reference
     on the wire's clock, its controller (``control``), the set-point as the wire carries it
     (``_record``), then ``every`` plant steps (``advance``). ``clock`` rows: the plant's time,
     the wire's time in microseconds and in seconds, and 1.0 from the settle time on;
@@ -176,7 +179,7 @@ def _fly(k0, k1, clock, every, codes, params, plant, autopilot, sensed, sensors,
     (NaN: none yet)."""
     (model, K, current, V, tau, A, W, P, NC, X, dt, thrust, TH, F, phi, bounds) = plant
     (los, LP, LST, LK, LN, ST, WU, WR, S, AP, AS, SIG, hu, hr, kind, PU, SU, PR, SR, fu, fr, dt_max) = autopilot
-    (schedule, SC, SS, OUT, RING, NG, NI, NCo, ES, EP, EW, EA, EC) = sensors
+    (schedule, SC, SS, outage, RING, NG, NI, NCo, ES, EP, EW, EA, EC) = sensors
     zeroed, t_prev = node[0], node[1]
     for i in range(X.shape[0]):
         for k in range(k0, k1):
@@ -185,11 +188,15 @@ def _fly(k0, k1, clock, every, codes, params, plant, autopilot, sensed, sensors,
             err, meas = _observe(i, X, tau, bounds, xr, yr, limits, sat_share, acc, diverged)
             x, y, psi, u, v, r = meas
             if sensed:
-                acc_u, acc_v = body_rates(i, t, model, K, current, V, tau, A, W, P, NC, X)
-                if not sense(i, k, t, tt, X, acc_u, acc_v, schedule, SC, SS, OUT, RING, NG, NI, NCo, ES, EP, EW,
-                             EA, EC, diverged):
+                imu_due = k % schedule[IMU_EVERY] == 0
+                acc_u = acc_v = 0.0
+                if imu_due:
+                    acc_u, acc_v = body_rates(i, t, model, K, current, V, tau, A, W, P, NC, X)
+                status = sense(i, k, t, tt, X, imu_due, acc_u, acc_v, schedule, SC, SS, outage, RING, NG, NI, NCo,
+                               ES, EP, EW, EA, EC)
+                if status != HEALTHY:
                     acc[LOGGED, i] = 0.0
-                    if zeroed[i] == 0.0:  # AutopilotNode._idle
+                    if status == UNHEALTHY and zeroed[i] == 0.0:  # AutopilotNode._idle
                         hu[i] = hr[i] = 0.0
                         _apply(i, acc, hu, hr, scale, phi, bounds, tau, thrust)
                         zeroed[i] = 1.0
@@ -201,9 +208,7 @@ def _fly(k0, k1, clock, every, codes, params, plant, autopilot, sensed, sensors,
                 _score_estimate(i, X, est, after, acc)
                 x, y, psi, u, v, r = est
             _score(i, err, after, acc)
-            dt_c = 0.0 if t_prev[i] != t_prev[i] else tt - t_prev[i]  # autopilot.variants.sample_interval
-            if not dt_c > 0.0:
-                dt_c = 0.0
+            dt_c = sample_interval(t_prev[i], tt)  # NaN: no control step yet
             t_prev[i] = tt
             if tt != t:  # the controller runs on the wire's clock
                 xr, yr, xdr, ydr, _, _ = reference_at(codes[i], params[i], tt)
@@ -263,13 +268,14 @@ def _simulate(scenarios: Sequence[Scenario], variant: str, progress: Callable[[f
         plant = BatchPlant(scenarios)
         ap = BatchAutopilot(scenarios, variant)
         ref = BatchReference([s.reference for s in scenarios])
+        samples, every, settle = sc0.samples, sc0.sensor_every, sc0.settle_time - 1e-9
+        clock = wire_clock(samples, every, plant.dt, settle)
         sensed = bool(sc0.sensing)
-        sensors = BatchSensing(scenarios) if sensed else None
+        sensors = BatchSensing(scenarios, clock[0]) if sensed else None
     finally:
         if collecting:
             gc.enable()
     scale = np.array([(phi_scale(s.bounds_u), phi_scale(s.bounds_r)) for s in scenarios]).reshape(n, 2)
-    samples, every, settle = sc0.samples, sc0.sensor_every, sc0.settle_time - 1e-9
     limits = np.array(TELEMETRY_LIMITS)
     acc = np.zeros((len(_ACC), n))
     acc[ERR] = np.nan
@@ -280,7 +286,6 @@ def _simulate(scenarios: Sequence[Scenario], variant: str, progress: Callable[[f
     diverged = np.zeros(n, dtype=np.bool_)
     node = np.zeros((2, n))
     node[1] = np.nan
-    clock = wire_clock(samples, every, plant.dt, settle)
     chunk = max(CHUNK, samples // 100)  # about a hundred progress steps
     for k0 in range(0, samples, chunk):
         k1 = min(samples, k0 + chunk)
@@ -289,6 +294,8 @@ def _simulate(scenarios: Sequence[Scenario], variant: str, progress: Callable[[f
         _fly(k0, k1, clock, every, ref.codes, ref.params, plant.arrays, ap.arrays, sensed,
              sensors.arrays if sensed else NO_SENSORS, node, scale, limits, SATURATED_SHARE, ap.psi_e_column, acc,
              ev_u, ev_r, diverged)
+        if sensed:
+            sensors.check(k0, k1)
         progress(k1 / samples)
     wall = time.perf_counter() - t0
     steps = samples * every
@@ -332,5 +339,6 @@ def _simulate(scenarios: Sequence[Scenario], variant: str, progress: Callable[[f
 
 
 # the sensing arrays of a batch on ground truth (``_fly`` reads none of them)
-NO_SENSORS = (np.ones(7, dtype=np.int64), *(np.zeros((0, 0)),) * 3, np.zeros((0, 0, 0)), *(np.zeros((0, 0)),) * 4,
-              np.zeros((0, 0, 0)), np.zeros((0, 0, 0, 0)), np.zeros((0, 0)), np.zeros((0, 0)))
+NO_SENSORS = (np.ones(7, dtype=np.int64), np.zeros((0, 0)), np.zeros((0, 0)), np.zeros(0, dtype=np.bool_),
+              np.zeros((0, 0, 0)), *(np.zeros((0, 0)),) * 4, np.zeros((0, 0, 0)), np.zeros((0, 0, 0, 0)),
+              np.zeros((0, 0)), np.zeros((0, 0)))

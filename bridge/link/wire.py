@@ -121,6 +121,24 @@ def compass_heading(bx: float, by: float) -> float:
     return math.atan2(-by, bx)
 
 
+def imu_readable(gyro: float, ax: float, ay: float) -> bool:
+    """An IMU reading the autopilot takes: the yaw rate within TELEMETRY_LIMITS, the
+    accelerations within ACCEL_LIMIT (NaN is not)."""
+    lim = ACCEL_LIMIT
+    return -TELEMETRY_LIMITS[5] <= gyro <= TELEMETRY_LIMITS[5] and -lim <= ax <= lim and -lim <= ay <= lim
+
+
+def field_readable(bx: float, by: float) -> bool:
+    """A compass field the autopilot takes: finite, and not too weak to give a heading."""
+    return math.isfinite(bx) and math.isfinite(by) and bx * bx + by * by >= 1e-6
+
+
+def position_readable(x: float, y: float) -> bool:
+    """A fix's local position the autopilot takes: within TELEMETRY_LIMITS (NaN is not)."""
+    lim = TELEMETRY_LIMITS[0]
+    return -lim <= x <= lim and -lim <= y <= lim
+
+
 def gnss_integers(lat: float, lon: float, vn: float, ve: float, heading: float) -> tuple:
     """HIL_GPS's lat, lon (1e-7 deg), vn, ve (cm/s) and yaw (cdeg, 1..36000; 0: none, for a
     heading of NaN) of a fix."""
@@ -467,13 +485,11 @@ def read_sensors(m) -> SensorSample | None:
     gyro = accel = compass = None
     if updated & IMU_UPDATED == IMU_UPDATED:
         gyro, accel = m.zgyro, (m.xacc, m.yacc)
-        lim = ACCEL_LIMIT
-        if not (-TELEMETRY_LIMITS[5] <= gyro <= TELEMETRY_LIMITS[5] and -lim <= accel[0] <= lim
-                and -lim <= accel[1] <= lim):
+        if not imu_readable(gyro, *accel):
             return None
     if updated & MAG_UPDATED == MAG_UPDATED:
         bx, by = m.xmag, m.ymag
-        if not (math.isfinite(bx) and math.isfinite(by)) or bx * bx + by * by < 1e-6:
+        if not field_readable(bx, by):
             return None
         compass = compass_heading(bx, by)
     if m.time_usec > MAX_TIME_USEC:
@@ -490,8 +506,7 @@ def read_gnss(m, origin: tuple[float, float]) -> GnssFix | None:
     if m.fix_type < mavlink.GPS_FIX_TYPE_3D_FIX:
         return GnssFix(m.time_usec, False, 0.0, 0.0, 0.0, 0.0, None)
     x, y, vn, ve, heading = gnss_local(m.lat, m.lon, m.vn, m.ve, m.yaw, *origin)
-    lim = TELEMETRY_LIMITS[0]
-    if not (-lim <= x <= lim and -lim <= y <= lim):
+    if not position_readable(x, y):
         return None
     return GnssFix(m.time_usec, True, x, y, vn, ve, None if heading != heading else heading)
 
