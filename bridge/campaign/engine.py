@@ -134,7 +134,7 @@ def _event(fired, t_usec, ev, i):
         ev[COUNT, i] += 1
 
 
-@kernel(inline=True)
+@kernel
 def _apply(i, acc, held_u, held_r, scale, phi, bounds, tau, thrust):
     """A set-point of the held commands as the wire carries it (``phi / S`` clipped to +-1 in
     float32, times S): applied through eq. (4), or by the boat's thrusters from its next step
@@ -187,6 +187,7 @@ def _fly(k0, k1, clock, every, codes, params, plant, autopilot, sensed, sensors,
             xr, yr, xdr, ydr, _, _ = reference_at(codes[i], params[i], t)
             err, meas = _observe(i, X, tau, bounds, xr, yr, limits, sat_share, acc, diverged)
             x, y, psi, u, v, r = meas
+            steer = True
             if sensed:
                 imu_due = k % schedule[IMU_EVERY] == 0
                 acc_u = acc_v = 0.0
@@ -195,27 +196,27 @@ def _fly(k0, k1, clock, every, codes, params, plant, autopilot, sensed, sensors,
                 status = sense(i, k, t, tt, X, imu_due, acc_u, acc_v, schedule, SC, SS, outage, RING, NG, NI, NCo,
                                ES, EP, EW, EA, EC)
                 if status != HEALTHY:
+                    steer = False
                     acc[LOGGED, i] = 0.0
                     if status == UNHEALTHY and zeroed[i] == 0.0:  # AutopilotNode._idle
                         hu[i] = hr[i] = 0.0
                         _apply(i, acc, hu, hr, scale, phi, bounds, tau, thrust)
                         zeroed[i] = 1.0
-                    advance(i, k * every, every, model, K, current, V, tau, A, W, P, NC, X, dt, thrust, TH, F,
-                            phi, bounds)
-                    continue
-                zeroed[i] = 0.0
-                est = output(ES[i], EA[i], EC[i])
-                _score_estimate(i, X, est, after, acc)
-                x, y, psi, u, v, r = est
-            _score(i, err, after, acc)
-            dt_c = sample_interval(t_prev[i], tt)  # NaN: no control step yet
-            t_prev[i] = tt
-            if tt != t:  # the controller runs on the wire's clock
-                xr, yr, xdr, ydr, _, _ = reference_at(codes[i], params[i], tt)
-            control(i, tt, dt_c, x, y, psi, u, v, r, xr, yr, xdr, ydr, los, LP, LST, LK, LN, ST, WU, WR, S, AP, AS,
-                    SIG, hu, hr, kind, PU, SU, PR, SR, fu, fr, dt_max)
-            _record(i, fu[i], fr[i], np.int64(t_usec), ev_u, ev_r, SIG[i, psi_e], after, acc, hu, hr, scale, phi,
-                    bounds, tau, thrust)
+                else:
+                    zeroed[i] = 0.0
+                    est = output(ES[i], EA[i], EC[i])
+                    _score_estimate(i, X, est, after, acc)
+                    x, y, psi, u, v, r = est
+            if steer:
+                _score(i, err, after, acc)
+                dt_c = sample_interval(t_prev[i], tt)  # NaN: no control step yet
+                t_prev[i] = tt
+                if tt != t:  # the controller runs on the wire's clock
+                    xr, yr, xdr, ydr, _, _ = reference_at(codes[i], params[i], tt)
+                control(i, tt, dt_c, x, y, psi, u, v, r, xr, yr, xdr, ydr, los, LP, LST, LK, LN, ST, WU, WR, S, AP,
+                        AS, SIG, hu, hr, kind, PU, SU, PR, SR, fu, fr, dt_max)
+                _record(i, fu[i], fr[i], np.int64(t_usec), ev_u, ev_r, SIG[i, psi_e], after, acc, hu, hr, scale,
+                        phi, bounds, tau, thrust)
             advance(i, k * every, every, model, K, current, V, tau, A, W, P, NC, X, dt, thrust, TH, F, phi, bounds)
 
 

@@ -132,7 +132,7 @@ class BatchPlant:
                 self.dt, self.thrust, self.TH, self.F, self.phi, self.bounds)
 
 
-@kernel(inline=True)
+@kernel
 def body_rates(i, t, model, K, current, V, tau, A, W, P, NC, X):
     """(u', v') of boat ``i`` now, with its applied force and the sea at ``t``
     (``Plant.acceleration``'s derivative: what its accelerometer feels)."""
