@@ -478,9 +478,12 @@ def live_session(n: int = 50) -> tuple[FoxgloveClient, FoxgloveClient, list[str]
             assert early.wait(lambda c: len(c.channels) >= 16 and len(c.subscribed) == len(c.channels), 30)
             vessel_frames(udp, n)
             bridge.stop()  # its final manifest, then its final stats
+            # the manifest and stats go at a higher priority than the samples (docs/telemetry.md): at
+            # the bridge's exit they may overtake its last samples, so wait for those too
             assert early.wait(lambda c: c.of("msv/1/manifest") and c.of("msv-bridge/main/stats")
-                              and json.loads(c.of("msv-bridge/main/stats")[-1][1])["final"], 30), \
-                sorted({m[0] for m in early.messages})
+                              and json.loads(c.of("msv-bridge/main/stats")[-1][1])["final"]
+                              and len(c.of("msv/1/state")) >= n, 30), \
+                (sorted({m[0] for m in early.messages}), len(early.of("msv/1/state")))
         finally:
             early.close()
         late = FoxgloveClient(url)
