@@ -194,6 +194,8 @@ LOS_START_R_MIN = 0.05  # rad/s: ... so a boat at rest gathers way along its hea
 LOS_BLEND_M = 0.3  # m: over the last this much of a path that ends, the law's own tracking takes over
 WAIT_POWER = 2  # with line-of-sight steering U_d in the update law is scaled by cos(heading error)^this,
 WAIT_SHARE = 0.3  # ... the cosine at least this (the target creeps on while the boat turns to it)
+START_SIDE_BY_CORNER = True  # the start turn to the side with the least turning, its own and the first corner's
+START_CORNER_WEIGHT = 1.0
 MIN_LEG_M = 1e-6  # shorter legs (repeated waypoints) are merged
 _STRAIGHT = 1e-6  # rad: turns smaller than this are none
 
@@ -372,7 +374,7 @@ class Path:
         return min(seg.distance(x, y) for seg in self.segments)
 
 
-def _start_turn(p0, heading: float, goal, speed: float):
+def _start_turn(p0, heading: float, goal, speed: float, turn: int = 0):
     """Arc from p0 along ``heading`` turning onto the straight line to ``goal`` (circle-straight
     Dubins start), and the point where it leaves the circle; None when already heading there."""
     hx, hy = math.cos(heading), math.sin(heading)
@@ -380,7 +382,8 @@ def _start_turn(p0, heading: float, goal, speed: float):
     cross, dot = hx * gy - hy * gx, hx * gx + hy * gy
     if abs(math.atan2(cross, dot)) < 1e-3:
         return None
-    turn = 1 if cross >= 0.0 else -1  # towards the side the goal is on (+1 starboard)
+    if not turn:
+        turn = 1 if cross >= 0.0 else -1  # towards the side the goal is on (+1 starboard)
     nx, ny = -hy * turn, hx * turn  # unit normal towards the centre
     side = gx * nx + gy * ny
     radius = speed / TURN_RATE_RAD_S
@@ -395,6 +398,28 @@ def _start_turn(p0, heading: float, goal, speed: float):
     sweep = (turn * (a1 - a0)) % (2.0 * math.pi)
     arc = _Arc((cx, cy), radius, a0, turn, sweep)
     return arc, arc.at(arc.length)[:2]
+
+
+def _corner_after(leave, pts) -> float:
+    """|turn| at pts[1] from the straight leave -> pts[1] onto the leg pts[1] -> pts[2] (0 without one)."""
+    if len(pts) < 3:
+        return 0.0
+    d = math.atan2(pts[1][1] - leave[1], pts[1][0] - leave[0])
+    n = math.atan2(pts[2][1] - pts[1][1], pts[2][0] - pts[1][0])
+    return abs(math.remainder(n - d, 2.0 * math.pi))
+
+
+def _pick_start(pts, heading: float, speed: float):
+    """The start turn (``_start_turn``) to the side with the least turning in all, its sweep and
+    the first corner after it (the nearer side of the goal when they are equal)."""
+    first = _start_turn(pts[0], heading, pts[1], speed)
+    if first is None or len(pts) < 3 or not START_SIDE_BY_CORNER:
+        return first
+    other = _start_turn(pts[0], heading, pts[1], speed, -first[0].turn)
+    if other is None:
+        return first
+    cost = [abs(c[0].length / c[0].radius) + START_CORNER_WEIGHT * _corner_after(c[1], pts) for c in (first, other)]
+    return other if cost[1] < cost[0] - 1e-6 else first
 
 
 def legs(start: tuple[float, float], waypoints: Sequence[tuple[float, float]], speed: float, wp_radius: float,
@@ -413,7 +438,7 @@ def legs(start: tuple[float, float], waypoints: Sequence[tuple[float, float]], s
         return Path((), (), (), pts[0], h0)
     segments, speeds, entry = [], [], []
     start_turn = 0.0
-    if heading is not None and (first := _start_turn(pts[0], heading, pts[1], speed)) is not None:
+    if heading is not None and (first := _pick_start(pts, heading, speed)) is not None:
         arc, leave = first
         segments.append(arc)
         speeds.append(min(speed, TURN_RATE_RAD_S * arc.radius))
