@@ -194,8 +194,8 @@ LOS_START_R_MIN = 0.05  # rad/s: ... so a boat at rest gathers way along its hea
 LOS_BLEND_M = 0.3  # m: over the last this much of a path that ends, the law's own tracking takes over
 WAIT_POWER = 2  # with line-of-sight steering U_d in the update law is scaled by cos(heading error)^this,
 WAIT_SHARE = 0.3  # ... the cosine at least this (the target creeps on while the boat turns to it)
-START_SIDE_BY_CORNER = True  # the start turn to the side with the least turning, its own and the first corner's
-START_CORNER_WEIGHT = 1.0
+START_CORNER_WEIGHT = 2.0  # a start turn goes to the side with the least of its sweep + this times the first
+# corner after it (a corner sharper than the legs' own is flown slower, its boat sliding wider)
 MIN_LEG_M = 1e-6  # shorter legs (repeated waypoints) are merged
 _STRAIGHT = 1e-6  # rad: turns smaller than this are none
 
@@ -410,10 +410,10 @@ def _corner_after(leave, pts) -> float:
 
 
 def _pick_start(pts, heading: float, speed: float):
-    """The start turn (``_start_turn``) to the side with the least turning in all, its sweep and
-    the first corner after it (the nearer side of the goal when they are equal)."""
+    """The start turn (``_start_turn``) to the side with the least of its sweep plus
+    START_CORNER_WEIGHT times the first corner after it (the goal's side when they are equal)."""
     first = _start_turn(pts[0], heading, pts[1], speed)
-    if first is None or len(pts) < 3 or not START_SIDE_BY_CORNER:
+    if first is None or len(pts) < 3:
         return first
     other = _start_turn(pts[0], heading, pts[1], speed, -first[0].turn)
     if other is None:
