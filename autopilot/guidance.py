@@ -194,6 +194,9 @@ LOS_START_R_MIN = 0.05  # rad/s: ... so a boat at rest gathers way along its hea
 LOS_BLEND_M = 0.3  # m: over the last this much of a path that ends, the law's own tracking takes over
 WAIT_POWER = 2  # with line-of-sight steering U_d in the update law is scaled by cos(heading error)^this,
 WAIT_SHARE = 0.3  # ... the cosine at least this (the target creeps on while the boat turns to it)
+START_EXIT_RATE = 1.0  # 1/m^2: a start turn onto a first corner that turns its way ends in a clothoid, its
+# curvature falling at this rate (the square's 90 deg clothoids: 1.25 1/m over 1.26 m) ...
+START_EXIT_SHARE = 0.5  # ... over at most this share of its sweep
 START_CORNER_WEIGHT = 2.0  # a start turn goes to the side with the least of its sweep + this times the first
 # corner after it (a corner sharper than the legs' own is flown slower, its boat sliding wider)
 MIN_LEG_M = 1e-6  # shorter legs (repeated waypoints) are merged
@@ -301,6 +304,36 @@ class _Turn:
         return 2.0 * abs(self.theta) / self.length
 
 
+class _Spiral:
+    """Clothoid piece: the curvature linear from k0 to k1 over ``length``, from p0 along h0
+    (the start turn's exit). Position as ``_Turn``'s."""
+    __slots__ = ("x0", "y0", "h0", "k0", "k1", "length", "_knots", "_chords")
+
+    def __init__(self, p0, h0: float, k0: float, k1: float, length: float):
+        self.x0, self.y0 = p0
+        self.h0, self.k0, self.k1, self.length = h0, k0, k1, length
+        self._chords = None
+        self._knots = [(0.0, self.x0, self.y0)]
+        step = length / _CLOTHOID_STEPS
+        for k in range(_CLOTHOID_STEPS):
+            d0, x, y = self._knots[-1]
+            dx, dy = self._piece(d0, d0 + step)
+            self._knots.append((d0 + step, x + dx, y + dy))
+
+    def _heading(self, d: float) -> float:
+        return self.h0 + self.k0 * d + (self.k1 - self.k0) * d * d / (2.0 * self.length)
+
+    _piece = _Turn._piece
+    distance = _Turn.distance
+
+    def at(self, d: float) -> tuple[float, float, float, float, float]:
+        k = min(int(d / self.length * _CLOTHOID_STEPS), _CLOTHOID_STEPS - 1)
+        d0, x, y = self._knots[k]
+        dx, dy = self._piece(d0, d) if d > d0 else (0.0, 0.0)
+        h = self._heading(d)
+        return x + dx, y + dy, math.cos(h), math.sin(h), self.k0 + (self.k1 - self.k0) * d / self.length
+
+
 def _turn_shape(theta: float) -> tuple[float, float]:
     """For a unit-length turn of theta from heading 0 at the origin: the distance from its
     start to the corner (where the legs meet) and from its middle to the corner."""
@@ -374,9 +407,12 @@ class Path:
         return min(seg.distance(x, y) for seg in self.segments)
 
 
-def _start_turn(p0, heading: float, goal, speed: float, turn: int = 0):
+def _start_turn(p0, heading: float, goal, speed: float, turn: int = 0, spiral: bool = False):
     """Arc from p0 along ``heading`` turning onto the straight line to ``goal`` (circle-straight
-    Dubins start), and the point where it leaves the circle; None when already heading there."""
+    Dubins start; to the goal's side, or ``turn`` +1 starboard / -1 port): its segments, the
+    point where it leaves for the line and its sweep (rad); None when already heading there.
+    With ``spiral`` the arc ends in a clothoid, its curvature falling to 0 at START_EXIT_RATE
+    over at most START_EXIT_SHARE of the sweep, and the line starts where that ends."""
     hx, hy = math.cos(heading), math.sin(heading)
     gx, gy = goal[0] - p0[0], goal[1] - p0[1]
     cross, dot = hx * gy - hy * gx, hx * gx + hy * gy
@@ -397,29 +433,47 @@ def _start_turn(p0, heading: float, goal, speed: float, turn: int = 0):
     a1 = gamma - turn * beta  # tangent point: the heading there points at the goal
     sweep = (turn * (a1 - a0)) % (2.0 * math.pi)
     arc = _Arc((cx, cy), radius, a0, turn, sweep)
-    return arc, arc.at(arc.length)[:2]
+    exit_m = min(1.0 / (radius * START_EXIT_RATE), START_EXIT_SHARE * sweep * 2.0 * radius) if spiral else 0.0
+    if exit_m > 1e-6:  # a clothoid of exit_m turns exit_m / (2 radius): the arc's sweep phi solved for the line
+        phi, k0 = sweep - exit_m / (2.0 * radius), turn / radius
+        for _ in range(100):
+            a = _Arc((cx, cy), radius, a0, turn, phi)
+            ex, ey, etx, ety, _ = a.at(a.length)
+            sp = _Spiral((ex, ey), math.atan2(ety, etx), k0, 0.0, exit_m)
+            fx, fy, ftx, fty, _ = sp.at(sp.length)
+            g = math.remainder(math.atan2(goal[1] - fy, goal[0] - fx) - math.atan2(fty, ftx), 2.0 * math.pi)
+            if abs(g) < 1e-10:
+                return (a, sp), (fx, fy), phi + exit_m / (2.0 * radius)
+            phi = max(phi + turn * g, 1e-9)
+    return (arc,), arc.at(arc.length)[:2], sweep
 
 
 def _corner_after(leave, pts) -> float:
-    """|turn| at pts[1] from the straight leave -> pts[1] onto the leg pts[1] -> pts[2] (0 without one)."""
+    """The turn at pts[1] (rad, + to starboard) from the straight leave -> pts[1] onto the leg
+    pts[1] -> pts[2] (0 without one)."""
     if len(pts) < 3:
         return 0.0
     d = math.atan2(pts[1][1] - leave[1], pts[1][0] - leave[0])
     n = math.atan2(pts[2][1] - pts[1][1], pts[2][0] - pts[1][0])
-    return abs(math.remainder(n - d, 2.0 * math.pi))
+    return math.remainder(n - d, 2.0 * math.pi)
 
 
 def _pick_start(pts, heading: float, speed: float):
     """The start turn (``_start_turn``) to the side with the least of its sweep plus
-    START_CORNER_WEIGHT times the first corner after it (the goal's side when they are equal)."""
+    START_CORNER_WEIGHT times the first corner after it (the goal's side when they are equal),
+    ending in a clothoid when that corner turns the same way."""
     first = _start_turn(pts[0], heading, pts[1], speed)
     if first is None or len(pts) < 3:
         return first
-    other = _start_turn(pts[0], heading, pts[1], speed, -first[0].turn)
-    if other is None:
-        return first
-    cost = [abs(c[0].length / c[0].radius) + START_CORNER_WEIGHT * _corner_after(c[1], pts) for c in (first, other)]
-    return other if cost[1] < cost[0] - 1e-6 else first
+    other = _start_turn(pts[0], heading, pts[1], speed, -first[0][0].turn)
+    if other is not None:
+        cost = [c[2] + START_CORNER_WEIGHT * abs(_corner_after(c[1], pts)) for c in (first, other)]
+        if cost[1] < cost[0] - 1e-6:
+            first = other
+    turn = first[0][0].turn
+    if START_EXIT_RATE > 0.0 and turn * _corner_after(first[1], pts) > 0.0:
+        first = _start_turn(pts[0], heading, pts[1], speed, turn, spiral=True)
+    return first
 
 
 def legs(start: tuple[float, float], waypoints: Sequence[tuple[float, float]], speed: float, wp_radius: float,
@@ -439,12 +493,13 @@ def legs(start: tuple[float, float], waypoints: Sequence[tuple[float, float]], s
     segments, speeds, entry = [], [], []
     start_turn = 0.0
     if heading is not None and (first := _pick_start(pts, heading, speed)) is not None:
-        arc, leave = first
-        segments.append(arc)
-        speeds.append(min(speed, TURN_RATE_RAD_S * arc.radius))
-        entry.append(speeds[-1])
+        turn_segments, leave, _ = first
+        for seg in turn_segments:
+            segments.append(seg)
+            speeds.append(min(speed, TURN_RATE_RAD_S * turn_segments[0].radius))
+            entry.append(speeds[-1])
+            start_turn += seg.length
         pts[0] = leave
-        start_turn = arc.length
     # legs and turns: each turn may use half of a leg it shares with another turn, all of
     # the first and the last leg; cursor is where the next line starts
     cursor, n = pts[0], len(pts)

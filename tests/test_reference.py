@@ -322,8 +322,10 @@ def test_on_the_start_turn_the_heading_asked_turns_from_the_boats_as_fast_as_its
     than LOS_MAX_ERR off the boat's heading."""
     from autopilot.guidance import LOS_MAX_ERR, LOS_START_KAPPA, LOS_START_R_MIN
     path = legs((0.0, 0.0), [(3.0, 0.0), (3.0, 3.0)], 0.2, 0.5, heading)
-    arc = path.segments[0]
-    assert path.start_turn == (arc.length if abs(heading) >= 1e-3 else 0.0)
+    from autopilot.guidance import _Arc, _Spiral
+    # the start turn: an arc, or an arc and the clothoid it ends in
+    turn = sum(seg.length for seg in path.segments[:2] if isinstance(seg, (_Arc, _Spiral)))
+    assert path.start_turn == pytest.approx(turn if abs(heading) >= 1e-3 else 0.0, abs=1e-12)
     target = Target(path, 0.0, 0.0, 0.6, _law_gain)
     dt, asked = 0.1, heading
     for k in range(1, steps + 1):
@@ -332,3 +334,32 @@ def test_on_the_start_turn_the_heading_asked_turns_from_the_boats_as_fast_as_its
             assert abs(math.remainder(target.psi_d - asked, 2.0 * math.pi)) <= dt * (LOS_START_R_MIN + LOS_START_KAPPA * u) + 1e-9
         assert abs(math.remainder(target.psi_d - heading, 2.0 * math.pi)) <= LOS_MAX_ERR + 1e-9
         asked = target.psi_d
+
+
+@pytest.mark.parametrize("heading_deg", [45, 90, 135, 180, 225, 270, 315])
+def test_a_start_turn_goes_to_the_side_with_less_turning_and_leaves_its_arc_through_a_clothoid(heading_deg):
+    """On the 3 m square, the start turn's side weighs the first corner after it (from 135 and
+    180 deg: to starboard, the square's own way); where that corner turns the same way the arc
+    ends in a clothoid whose curvature falls to 0, continuous in position, tangent and
+    curvature, and the line after it points at the first waypoint."""
+    from autopilot.guidance import _Arc, _Line, _Spiral
+    square = [(3.0, 0.0), (3.0, 3.0), (0.0, 3.0), (0.0, 0.0)]
+    path = legs((0.0, 0.0), square, 0.2, 0.5, math.radians(heading_deg))
+    arc = path.segments[0]
+    assert isinstance(arc, _Arc)
+    assert arc.turn == (-1 if heading_deg in (45, 90) else 1)
+    spiral = isinstance(path.segments[1], _Spiral)
+    assert spiral == (arc.turn == 1)  # the square turns to starboard at every corner
+    turn_segments = path.segments[:2] if spiral else path.segments[:1]
+    for a, b in zip(path.segments, path.segments[1:4]):
+        ea, sb = a.at(a.length), b.at(0.0)
+        assert math.hypot(ea[0] - sb[0], ea[1] - sb[1]) < 1e-9
+        assert math.hypot(ea[2] - sb[2], ea[3] - sb[3]) < 1e-9
+    if spiral:
+        assert path.segments[1].at(0.0)[4] == pytest.approx(arc.at(arc.length)[4])
+        assert path.segments[1].at(path.segments[1].length)[4] == pytest.approx(0.0, abs=1e-12)
+    line = path.segments[len(turn_segments)]
+    assert isinstance(line, _Line)
+    x, y, tx, ty, _ = line.at(0.0)
+    assert math.atan2(-y, 3.0 - x) == pytest.approx(math.atan2(ty, tx), abs=1e-9)
+    assert path.start_turn == pytest.approx(sum(s.length for s in turn_segments))
