@@ -19,7 +19,9 @@ along a heading (``legs(..., heading)``) begins with a circular turn of radius U
 TURN_RATE_RAD_S (at most half the radius that would reach the first waypoint) from that
 heading onto its first leg
 (a Dubins circle-straight start), so a boat facing away from its first leg is given a turn
-it can fly, not a leg behind it.
+it can fly, not a leg behind it; to the side with the least turning, the first corner after
+it counted twice, and ending in a clothoid where that corner turns its way ("The start
+turn's side and its exit" below).
 
 The speed along the path ``U_d(s)`` is the legs' speed, the turns' slower one, reached with
 at most ``ACCEL_M_S2`` of deceleration before each turn and before the end (where the path
@@ -153,6 +155,66 @@ time at 180 deg 1.37 -> 1.41x; cs2-hil ``paper`` worst 0.171 -> 0.149 m (6 -> 7 
 -> 0.32 m, time at 180 deg 1.36 -> 1.49x; guided targets reached 1-1.4 s later. With the cosine
 to the first power: paper 90 deg 0.052 m, cs2-hil ``noise-aware-aw`` 90 deg 0.109 m, cs2-hil
 ``paper`` 90 deg 0.131 m (not kept).
+
+**The start turn's side and its exit** (``START_CORNER_WEIGHT``, ``START_EXIT_RATE``,
+``START_EXIT_SHARE``). What was left came from the first corner: from 135 and 180 deg the
+start turn went to port (the goal's side; at 180 deg a tie broken by rounding) and ended on a
+diagonal first leg, and the first corner, to starboard the square's way, was 116 deg, a
+clothoid of peak curvature 2.6 m^-1 to pass within 0.45 m of the waypoint, flown at 0.11 m/s
+with the boat crabbing 55-60 deg and swung 0.1 m wide (paper 135 deg: 60 % of the squared
+cross-track error, max 0.105 m there; 180 deg 55 %). Now (mission paths with a corner after
+the first waypoint) the start turn goes to the side with the least of its sweep plus
+START_CORNER_WEIGHT = 2 times that first corner: from 180 deg to starboard (205 deg either
+way, the first corner 65 instead of 115 deg), from 135 deg to starboard (244 + 2 x 71 against
+161 + 2 x 116; any weight from 1.85 to 6.4 picks the same sides on this square, from 90 deg
+it stays to port: 108 + 2 x 108 against 281 + 2 x 79). Measured (lockstep, 8 headings, from
+the numbers above): weight 1 (only 180 deg changes): 180 deg paper 0.037 -> 0.024 m, time
+1.28 -> 1.16x; cs2-hil ``noise-aware-aw`` 0.120 -> 0.055 m, 1.41 -> 1.17x; cs2-hil ``paper``
+0.149 -> 0.067 m, 1.49 -> 1.24x; weight 2 (135 deg too): 135 deg paper 0.041 -> 0.024 m, max
+0.105 -> 0.057 m, time 1.20 -> 1.23x; cs2-hil ``noise-aware-aw`` 0.035 -> 0.072 m (1.22 ->
+1.27x); cs2-hil ``paper`` 0.073 -> 0.055 m, time 1.27 -> 1.31x. And the start turn's circle
+ended at full curvature (1 / R = 1.5 m^-1) onto the line, so the modelled crab and the heading
+asked stepped back 40 deg there and the boat swung round it (paper 270 deg: 44 % of the error
+in the 73 deg corner after it): where the first corner turns the same way as the start turn
+(from 135-315 deg on this square) the circle now ends in a clothoid, its curvature falling to
+0 at START_EXIT_RATE = 1 m^-2 (the square's own corners: 1.25 m^-1 over 1.26 m; 1.5 m on the
+start circle), over at most START_EXIT_SHARE = half of the turn's sweep, the circle's sweep
+solved so that the line from its end points at the waypoint (C2 where the arc was C1).
+Measured (lockstep): paper RMS 135 / 180 / 225 / 270 / 315 deg 0.024 / 0.024 / 0.027 / 0.029
+/ 0.026 -> 0.018 / 0.018 / 0.018 / 0.019 / 0.027 m; cs2-hil ``noise-aware-aw`` 0.072 / 0.055
+/ 0.030 / 0.022 / 0.050 -> 0.032 / 0.020 / 0.022 / 0.022 / 0.039 m; cs2-hil ``paper`` 0.055 /
+0.067 / 0.070 / 0.047 / 0.098 -> 0.048 / 0.053 / 0.125 / 0.039 / 0.102 m (225 deg: the
+``paper`` law on cs2-hil surges to 0.27 m/s at 0.19 asked into the second corner and swings
+0.42 m there, far from the start), time at 135 deg 1.31 -> 1.30x. Guided targets, RTL (one
+leg, no corner after it), HOLD and LOITER fly the paths they flew.
+Tried and not kept (lockstep): the clothoid exit also where the first corner turns the other
+way (from 45 / 90 deg), 0.5 / 1.0 / 1.5 m long: paper 90 deg 0.028 -> 0.043 / 0.067 / 0.072 m
+(the boat comes out of the port start into the 108 deg starboard corner and swings 0.15 m wide
+in it), though cs2-hil ``noise-aware-aw`` 90 deg 0.088 -> 0.044 / 0.033 m (1.0 / 1.5) and at 1.5
+m cs2-hil ``paper`` 90 deg passed its corner at 0.508 m; exits of 1.0 / 1.25 m instead of 1.5:
+paper 135-270 deg 0.019-0.020 / 0.0185-0.0187 m, cs2-hil ``paper`` 135 deg time 1.344 / 1.320x;
+from 90 deg to starboard (weight 7): paper 0.028 -> 0.019 m but time cs2-hil ``noise-aware-aw``
+1.31x, ``paper`` 1.39x; with the starboard start from 135 deg, its circle 0.85 / 1.15x as wide:
+paper 0.033 / 0.025 m, cs2-hil ``noise-aware-aw`` 0.105 / 0.066 m, ``paper`` 0.168 / 0.093 m
+(1.0: 0.024 / 0.072 / 0.055); the target not waiting on the start turn (WAIT_POWER there 0;
+with the side choice, before the exit): paper within 0.03 m from 8 of 8 (worst 0.030 m, 315
+deg), cs2-hil ``noise-aware-aw`` worst 0.057 m, ``paper`` 135 deg time 1.31 -> 1.28x but 315 deg
+0.098 -> 0.122 m, max 0.32 m (the target runs through the short start turn ahead of the boat);
+waiting there by the cosine to the first power: paper 90 / 270 deg 0.045 / 0.035 m, cs2-hil
+``paper`` 90 deg 0.138 m; by the cosine squared past a dead band of 0.35 / 0.6 rad: paper 90 deg
+0.047 / 0.036 m; for corners sharper than 90 deg a clothoid-arc-clothoid (curvature ramps over
+0.35 / 0.25 of the turn each end, peak 2.66 -> 2.18 / 2.05 m^-1 at 116 deg; before the side
+choice): paper 135 deg 0.041 / 0.047 m, 90 deg 0.028 -> 0.030 / 0.042 m; a turn's speed
+capped also by the rate of its crab angle (TURN_RATE_RAD_S / max(kappa + K kappa' / (1 + K^2
+kappa^2)): the square's corners 0.2 -> 0.189 m/s, the 108 deg first corner from 90 deg 0.149
+-> 0.119 m/s): paper 90 deg 0.036 m, cs2-hil ``noise-aware-aw`` 0.110 m, ``paper`` 0.117 m (the
+others within 0.002 m); the sharp corner faster instead (its speed from 0.75 of its peak
+curvature): paper 90 deg 0.029 m, cs2-hil ``noise-aware-aw`` 0.079 m, ``paper`` passed it at 0.506
+m; the measured crab's share LOS_CRAB_GAIN 0.75 -> 0.5 (with the side choice, before the
+exit): paper within 0.03 m from 3 of 8 (worst 0.044 m, 315 deg), cs2-hil ``noise-aware-aw``
+worst 0.095 m, ``paper`` two corners passed at 0.501 / 0.507 m. Not tried: a pivot start
+(ArduPilot Rover's WP_PIVOT_ANGLE; the turn on the spot measured above slid 0.4 m sideways:
+CyberShip II has no lateral thrust, its yaw moment makes sway).
 """
 from __future__ import annotations
 
