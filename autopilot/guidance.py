@@ -196,7 +196,9 @@ paper 135-270 deg 0.019-0.020 / 0.0185-0.0187 m, cs2-hil ``paper`` 135 deg time 
 from 90 deg to starboard (weight 7): paper 0.028 -> 0.019 m but time cs2-hil ``noise-aware-aw``
 1.31x, ``paper`` 1.39x; with the starboard start from 135 deg, its circle 0.85 / 1.15x as wide:
 paper 0.033 / 0.025 m, cs2-hil ``noise-aware-aw`` 0.105 / 0.066 m, ``paper`` 0.168 / 0.093 m
-(1.0: 0.024 / 0.072 / 0.055); the target not waiting on the start turn (WAIT_POWER there 0;
+(1.0: 0.024 / 0.072 / 0.055); the port start from 90 / 45 deg on a circle 0.7x as wide (the
+first corner less sharp): paper 0.028 / 0.024 -> 0.044 / 0.066 m, cs2-hil ``noise-aware-aw``
+0.088 / 0.022 -> 0.060 / 0.070 m (0.5x: paper 90 deg 0.24 m); the target not waiting on the start turn (WAIT_POWER there 0;
 with the side choice, before the exit): paper within 0.03 m from 8 of 8 (worst 0.030 m, 315
 deg), cs2-hil ``noise-aware-aw`` worst 0.057 m, ``paper`` 135 deg time 1.31 -> 1.28x but 315 deg
 0.098 -> 0.122 m, max 0.32 m (the target runs through the short start turn ahead of the boat);
