@@ -19,7 +19,9 @@ along a heading (``legs(..., heading)``) begins with a circular turn of radius U
 TURN_RATE_RAD_S (at most half the radius that would reach the first waypoint) from that
 heading onto its first leg
 (a Dubins circle-straight start), so a boat facing away from its first leg is given a turn
-it can fly, not a leg behind it.
+it can fly, not a leg behind it; to the side with the least turning, the first corner after
+it counted twice, and ending in a clothoid where that corner turns its way ("The start
+turn's side and its exit" below).
 
 The speed along the path ``U_d(s)`` is the legs' speed, the turns' slower one, reached with
 at most ``ACCEL_M_S2`` of deceleration before each turn and before the end (where the path
@@ -153,6 +155,68 @@ time at 180 deg 1.37 -> 1.41x; cs2-hil ``paper`` worst 0.171 -> 0.149 m (6 -> 7 
 -> 0.32 m, time at 180 deg 1.36 -> 1.49x; guided targets reached 1-1.4 s later. With the cosine
 to the first power: paper 90 deg 0.052 m, cs2-hil ``noise-aware-aw`` 90 deg 0.109 m, cs2-hil
 ``paper`` 90 deg 0.131 m (not kept).
+
+**The start turn's side and its exit** (``START_CORNER_WEIGHT``, ``START_EXIT_RATE``,
+``START_EXIT_SHARE``). What was left came from the first corner: from 135 and 180 deg the
+start turn went to port (the goal's side; at 180 deg a tie broken by rounding) and ended on a
+diagonal first leg, and the first corner, to starboard the square's way, was 116 deg, a
+clothoid of peak curvature 2.6 m^-1 to pass within 0.45 m of the waypoint, flown at 0.11 m/s
+with the boat crabbing 55-60 deg and swung 0.1 m wide (paper 135 deg: 60 % of the squared
+cross-track error, max 0.105 m there; 180 deg 55 %). Now (mission paths with a corner after
+the first waypoint) the start turn goes to the side with the least of its sweep plus
+START_CORNER_WEIGHT = 2 times that first corner: from 180 deg to starboard (205 deg either
+way, the first corner 65 instead of 115 deg), from 135 deg to starboard (244 + 2 x 71 against
+161 + 2 x 116; any weight from 1.85 to 6.4 picks the same sides on this square, from 90 deg
+it stays to port: 108 + 2 x 108 against 281 + 2 x 79). Measured (lockstep, 8 headings, from
+the numbers above): weight 1 (only 180 deg changes): 180 deg paper 0.037 -> 0.024 m, time
+1.28 -> 1.16x; cs2-hil ``noise-aware-aw`` 0.120 -> 0.055 m, 1.41 -> 1.17x; cs2-hil ``paper``
+0.149 -> 0.067 m, 1.49 -> 1.24x; weight 2 (135 deg too): 135 deg paper 0.041 -> 0.024 m, max
+0.105 -> 0.057 m, time 1.20 -> 1.23x; cs2-hil ``noise-aware-aw`` 0.035 -> 0.072 m (1.22 ->
+1.27x); cs2-hil ``paper`` 0.073 -> 0.055 m, time 1.27 -> 1.31x. And the start turn's circle
+ended at full curvature (1 / R = 1.5 m^-1) onto the line, so the modelled crab and the heading
+asked stepped back 40 deg there and the boat swung round it (paper 270 deg: 44 % of the error
+in the 73 deg corner after it): where the first corner turns the same way as the start turn
+(from 135-315 deg on this square) the circle now ends in a clothoid, its curvature falling to
+0 at START_EXIT_RATE = 1 m^-2 (the square's own corners: 1.25 m^-1 over 1.26 m; 1.5 m on the
+start circle), over at most START_EXIT_SHARE = half of the turn's sweep, the circle's sweep
+solved so that the line from its end points at the waypoint (C2 where the arc was C1).
+Measured (lockstep): paper RMS 135 / 180 / 225 / 270 / 315 deg 0.024 / 0.024 / 0.027 / 0.029
+/ 0.026 -> 0.018 / 0.018 / 0.018 / 0.019 / 0.027 m; cs2-hil ``noise-aware-aw`` 0.072 / 0.055
+/ 0.030 / 0.022 / 0.050 -> 0.032 / 0.020 / 0.022 / 0.022 / 0.039 m; cs2-hil ``paper`` 0.055 /
+0.067 / 0.070 / 0.047 / 0.098 -> 0.048 / 0.053 / 0.125 / 0.039 / 0.102 m (225 deg: the
+``paper`` law on cs2-hil surges to 0.27 m/s at 0.19 asked into the second corner and swings
+0.42 m there, far from the start), time at 135 deg 1.31 -> 1.30x. Guided targets, RTL (one
+leg, no corner after it), HOLD and LOITER fly the paths they flew.
+Tried and not kept (lockstep): the clothoid exit also where the first corner turns the other
+way (from 45 / 90 deg), 0.5 / 1.0 / 1.5 m long: paper 90 deg 0.028 -> 0.043 / 0.067 / 0.072 m
+(the boat comes out of the port start into the 108 deg starboard corner and swings 0.15 m wide
+in it), though cs2-hil ``noise-aware-aw`` 90 deg 0.088 -> 0.044 / 0.033 m (1.0 / 1.5) and at 1.5
+m cs2-hil ``paper`` 90 deg passed its corner at 0.508 m; exits of 1.0 / 1.25 m instead of 1.5:
+paper 135-270 deg 0.019-0.020 / 0.0185-0.0187 m, cs2-hil ``paper`` 135 deg time 1.344 / 1.320x;
+from 90 deg to starboard (weight 7): paper 0.028 -> 0.019 m but time cs2-hil ``noise-aware-aw``
+1.31x, ``paper`` 1.39x; with the starboard start from 135 deg, its circle 0.85 / 1.15x as wide:
+paper 0.033 / 0.025 m, cs2-hil ``noise-aware-aw`` 0.105 / 0.066 m, ``paper`` 0.168 / 0.093 m
+(1.0: 0.024 / 0.072 / 0.055); the port start from 90 / 45 deg on a circle 0.7x as wide (the
+first corner less sharp): paper 0.028 / 0.024 -> 0.044 / 0.066 m, cs2-hil ``noise-aware-aw``
+0.088 / 0.022 -> 0.060 / 0.070 m (0.5x: paper 90 deg 0.24 m); the target not waiting on the start turn (WAIT_POWER there 0;
+with the side choice, before the exit): paper within 0.03 m from 8 of 8 (worst 0.030 m, 315
+deg), cs2-hil ``noise-aware-aw`` worst 0.057 m, ``paper`` 135 deg time 1.31 -> 1.28x but 315 deg
+0.098 -> 0.122 m, max 0.32 m (the target runs through the short start turn ahead of the boat);
+waiting there by the cosine to the first power: paper 90 / 270 deg 0.045 / 0.035 m, cs2-hil
+``paper`` 90 deg 0.138 m; by the cosine squared past a dead band of 0.35 / 0.6 rad: paper 90 deg
+0.047 / 0.036 m; for corners sharper than 90 deg a clothoid-arc-clothoid (curvature ramps over
+0.35 / 0.25 of the turn each end, peak 2.66 -> 2.18 / 2.05 m^-1 at 116 deg; before the side
+choice): paper 135 deg 0.041 / 0.047 m, 90 deg 0.028 -> 0.030 / 0.042 m; a turn's speed
+capped also by the rate of its crab angle (TURN_RATE_RAD_S / max(kappa + K kappa' / (1 + K^2
+kappa^2)): the square's corners 0.2 -> 0.189 m/s, the 108 deg first corner from 90 deg 0.149
+-> 0.119 m/s): paper 90 deg 0.036 m, cs2-hil ``noise-aware-aw`` 0.110 m, ``paper`` 0.117 m (the
+others within 0.002 m); the sharp corner faster instead (its speed from 0.75 of its peak
+curvature): paper 90 deg 0.029 m, cs2-hil ``noise-aware-aw`` 0.079 m, ``paper`` passed it at 0.506
+m; the measured crab's share LOS_CRAB_GAIN 0.75 -> 0.5 (with the side choice, before the
+exit): paper within 0.03 m from 3 of 8 (worst 0.044 m, 315 deg), cs2-hil ``noise-aware-aw``
+worst 0.095 m, ``paper`` two corners passed at 0.501 / 0.507 m. Not tried: a pivot start
+(ArduPilot Rover's WP_PIVOT_ANGLE; the turn on the spot measured above slid 0.4 m sideways:
+CyberShip II has no lateral thrust, its yaw moment makes sway).
 """
 from __future__ import annotations
 
@@ -194,6 +258,11 @@ LOS_START_R_MIN = 0.05  # rad/s: ... so a boat at rest gathers way along its hea
 LOS_BLEND_M = 0.3  # m: over the last this much of a path that ends, the law's own tracking takes over
 WAIT_POWER = 2  # with line-of-sight steering U_d in the update law is scaled by cos(heading error)^this,
 WAIT_SHARE = 0.3  # ... the cosine at least this (the target creeps on while the boat turns to it)
+START_EXIT_RATE = 1.0  # 1/m^2: a start turn onto a first corner that turns its way ends in a clothoid, its
+# curvature falling at this rate (the square's 90 deg clothoids: 1.25 1/m over 1.26 m) ...
+START_EXIT_SHARE = 0.5  # ... over at most this share of its sweep
+START_CORNER_WEIGHT = 2.0  # a start turn goes to the side with the least of its sweep + this times the first
+# corner after it (a corner sharper than the legs' own is flown slower, its boat sliding wider)
 MIN_LEG_M = 1e-6  # shorter legs (repeated waypoints) are merged
 _STRAIGHT = 1e-6  # rad: turns smaller than this are none
 
@@ -299,6 +368,36 @@ class _Turn:
         return 2.0 * abs(self.theta) / self.length
 
 
+class _Spiral:
+    """Clothoid piece: the curvature linear from k0 to k1 over ``length``, from p0 along h0
+    (the start turn's exit). Position as ``_Turn``'s."""
+    __slots__ = ("x0", "y0", "h0", "k0", "k1", "length", "_knots", "_chords")
+
+    def __init__(self, p0, h0: float, k0: float, k1: float, length: float):
+        self.x0, self.y0 = p0
+        self.h0, self.k0, self.k1, self.length = h0, k0, k1, length
+        self._chords = None
+        self._knots = [(0.0, self.x0, self.y0)]
+        step = length / _CLOTHOID_STEPS
+        for k in range(_CLOTHOID_STEPS):
+            d0, x, y = self._knots[-1]
+            dx, dy = self._piece(d0, d0 + step)
+            self._knots.append((d0 + step, x + dx, y + dy))
+
+    def _heading(self, d: float) -> float:
+        return self.h0 + self.k0 * d + (self.k1 - self.k0) * d * d / (2.0 * self.length)
+
+    _piece = _Turn._piece
+    distance = _Turn.distance
+
+    def at(self, d: float) -> tuple[float, float, float, float, float]:
+        k = min(int(d / self.length * _CLOTHOID_STEPS), _CLOTHOID_STEPS - 1)
+        d0, x, y = self._knots[k]
+        dx, dy = self._piece(d0, d) if d > d0 else (0.0, 0.0)
+        h = self._heading(d)
+        return x + dx, y + dy, math.cos(h), math.sin(h), self.k0 + (self.k1 - self.k0) * d / self.length
+
+
 def _turn_shape(theta: float) -> tuple[float, float]:
     """For a unit-length turn of theta from heading 0 at the origin: the distance from its
     start to the corner (where the legs meet) and from its middle to the corner."""
@@ -372,15 +471,19 @@ class Path:
         return min(seg.distance(x, y) for seg in self.segments)
 
 
-def _start_turn(p0, heading: float, goal, speed: float):
+def _start_turn(p0, heading: float, goal, speed: float, turn: int = 0, spiral: bool = False):
     """Arc from p0 along ``heading`` turning onto the straight line to ``goal`` (circle-straight
-    Dubins start), and the point where it leaves the circle; None when already heading there."""
+    Dubins start; to the goal's side, or ``turn`` +1 starboard / -1 port): its segments, the
+    point where it leaves for the line and its sweep (rad); None when already heading there.
+    With ``spiral`` the arc ends in a clothoid, its curvature falling to 0 at START_EXIT_RATE
+    over at most START_EXIT_SHARE of the sweep, and the line starts where that ends."""
     hx, hy = math.cos(heading), math.sin(heading)
     gx, gy = goal[0] - p0[0], goal[1] - p0[1]
     cross, dot = hx * gy - hy * gx, hx * gx + hy * gy
     if abs(math.atan2(cross, dot)) < 1e-3:
         return None
-    turn = 1 if cross >= 0.0 else -1  # towards the side the goal is on (+1 starboard)
+    if not turn:
+        turn = 1 if cross >= 0.0 else -1  # towards the side the goal is on (+1 starboard)
     nx, ny = -hy * turn, hx * turn  # unit normal towards the centre
     side = gx * nx + gy * ny
     radius = speed / TURN_RATE_RAD_S
@@ -394,7 +497,47 @@ def _start_turn(p0, heading: float, goal, speed: float):
     a1 = gamma - turn * beta  # tangent point: the heading there points at the goal
     sweep = (turn * (a1 - a0)) % (2.0 * math.pi)
     arc = _Arc((cx, cy), radius, a0, turn, sweep)
-    return arc, arc.at(arc.length)[:2]
+    exit_m = min(1.0 / (radius * START_EXIT_RATE), START_EXIT_SHARE * sweep * 2.0 * radius) if spiral else 0.0
+    if exit_m > 1e-6:  # a clothoid of exit_m turns exit_m / (2 radius): the arc's sweep phi solved for the line
+        phi, k0 = sweep - exit_m / (2.0 * radius), turn / radius
+        for _ in range(100):
+            a = _Arc((cx, cy), radius, a0, turn, phi)
+            ex, ey, etx, ety, _ = a.at(a.length)
+            sp = _Spiral((ex, ey), math.atan2(ety, etx), k0, 0.0, exit_m)
+            fx, fy, ftx, fty, _ = sp.at(sp.length)
+            g = math.remainder(math.atan2(goal[1] - fy, goal[0] - fx) - math.atan2(fty, ftx), 2.0 * math.pi)
+            if abs(g) < 1e-10:
+                return (a, sp), (fx, fy), phi + exit_m / (2.0 * radius)
+            phi = max(phi + turn * g, 1e-9)
+    return (arc,), arc.at(arc.length)[:2], sweep
+
+
+def _corner_after(leave, pts) -> float:
+    """The turn at pts[1] (rad, + to starboard) from the straight leave -> pts[1] onto the leg
+    pts[1] -> pts[2] (0 without one)."""
+    if len(pts) < 3:
+        return 0.0
+    d = math.atan2(pts[1][1] - leave[1], pts[1][0] - leave[0])
+    n = math.atan2(pts[2][1] - pts[1][1], pts[2][0] - pts[1][0])
+    return math.remainder(n - d, 2.0 * math.pi)
+
+
+def _pick_start(pts, heading: float, speed: float):
+    """The start turn (``_start_turn``) to the side with the least of its sweep plus
+    START_CORNER_WEIGHT times the first corner after it (the goal's side when they are equal),
+    ending in a clothoid when that corner turns the same way."""
+    first = _start_turn(pts[0], heading, pts[1], speed)
+    if first is None or len(pts) < 3:
+        return first
+    other = _start_turn(pts[0], heading, pts[1], speed, -first[0][0].turn)
+    if other is not None:
+        cost = [c[2] + START_CORNER_WEIGHT * abs(_corner_after(c[1], pts)) for c in (first, other)]
+        if cost[1] < cost[0] - 1e-6:
+            first = other
+    turn = first[0][0].turn
+    if START_EXIT_RATE > 0.0 and turn * _corner_after(first[1], pts) > 0.0:
+        first = _start_turn(pts[0], heading, pts[1], speed, turn, spiral=True)
+    return first
 
 
 def legs(start: tuple[float, float], waypoints: Sequence[tuple[float, float]], speed: float, wp_radius: float,
@@ -413,13 +556,14 @@ def legs(start: tuple[float, float], waypoints: Sequence[tuple[float, float]], s
         return Path((), (), (), pts[0], h0)
     segments, speeds, entry = [], [], []
     start_turn = 0.0
-    if heading is not None and (first := _start_turn(pts[0], heading, pts[1], speed)) is not None:
-        arc, leave = first
-        segments.append(arc)
-        speeds.append(min(speed, TURN_RATE_RAD_S * arc.radius))
-        entry.append(speeds[-1])
+    if heading is not None and (first := _pick_start(pts, heading, speed)) is not None:
+        turn_segments, leave, _ = first
+        for seg in turn_segments:
+            segments.append(seg)
+            speeds.append(min(speed, TURN_RATE_RAD_S * turn_segments[0].radius))
+            entry.append(speeds[-1])
+            start_turn += seg.length
         pts[0] = leave
-        start_turn = arc.length
     # legs and turns: each turn may use half of a leg it shares with another turn, all of
     # the first and the last leg; cursor is where the next line starts
     cursor, n = pts[0], len(pts)
