@@ -316,16 +316,15 @@ _GAUSS = ((-math.sqrt(0.6), 5.0 / 9.0), (0.0, 8.0 / 9.0), (math.sqrt(0.6), 5.0 /
 _CLOTHOID_STEPS = 32
 
 
-class _Turn:
-    """Continuous-curvature turn: two clothoids, the curvature rising linearly from 0 to
-    2 theta / L at mid-turn and back to 0, turning the heading from h0 by theta over L
-    (so the reference's yaw rate ramps instead of stepping). Position by 3-point
-    Gauss-Legendre over _CLOTHOID_STEPS tabulated pieces (exact at the table's knots)."""
-    __slots__ = ("x0", "y0", "h0", "theta", "length", "_knots", "_chords")
+class _Curve:
+    """A piece of varying curvature from p0, its heading ``_heading(d)`` and curvature
+    ``_curvature(d)`` at arc length d (set by the subclass): position by 3-point Gauss-Legendre
+    over _CLOTHOID_STEPS tabulated pieces (exact at the table's knots)."""
+    __slots__ = ("x0", "y0", "length", "_knots", "_chords")
 
-    def __init__(self, p0, h0: float, theta: float, length: float):
+    def _tabulate(self, p0, length: float) -> None:
         self.x0, self.y0 = p0
-        self.h0, self.theta, self.length = h0, theta, length
+        self.length = length
         self._chords = None
         self._knots = [(0.0, self.x0, self.y0)]
         step = length / _CLOTHOID_STEPS
@@ -333,10 +332,6 @@ class _Turn:
             d0, x, y = self._knots[-1]
             dx, dy = self._piece(d0, d0 + step)
             self._knots.append((d0 + step, x + dx, y + dy))
-
-    def _heading(self, d: float) -> float:
-        f = d / self.length
-        return self.h0 + self.theta * (2.0 * f * f if f <= 0.5 else 1.0 - 2.0 * (1.0 - f) ** 2)
 
     def _piece(self, a: float, b: float) -> tuple[float, float]:
         half, mid = 0.5 * (b - a), 0.5 * (a + b)
@@ -352,9 +347,7 @@ class _Turn:
         d0, x, y = self._knots[k]
         dx, dy = self._piece(d0, d) if d > d0 else (0.0, 0.0)
         h = self._heading(d)
-        f = d / self.length
-        kappa = 4.0 * self.theta / self.length * (f if f <= 0.5 else 1.0 - f)
-        return x + dx, y + dy, math.cos(h), math.sin(h), kappa
+        return x + dx, y + dy, math.cos(h), math.sin(h), self._curvature(d)
 
     def distance(self, x: float, y: float) -> float:
         """To the nearest of 64 chords (within 3e-4 of the curve for L = 2.5 m, 90 deg)."""
@@ -363,39 +356,44 @@ class _Turn:
             self._chords = [_Line(a, b) for a, b in zip(pts, pts[1:])]
         return min(chord.distance(x, y) for chord in self._chords)
 
+
+class _Turn(_Curve):
+    """Continuous-curvature turn: two clothoids, the curvature rising linearly from 0 to
+    2 theta / L at mid-turn and back to 0, turning the heading from h0 by theta over L
+    (so the reference's yaw rate ramps instead of stepping)."""
+    __slots__ = ("h0", "theta")
+
+    def __init__(self, p0, h0: float, theta: float, length: float):
+        self.h0, self.theta = h0, theta
+        self._tabulate(p0, length)
+
+    def _heading(self, d: float) -> float:
+        f = d / self.length
+        return self.h0 + self.theta * (2.0 * f * f if f <= 0.5 else 1.0 - 2.0 * (1.0 - f) ** 2)
+
+    def _curvature(self, d: float) -> float:
+        f = d / self.length
+        return 4.0 * self.theta / self.length * (f if f <= 0.5 else 1.0 - f)
+
     @property
     def peak_curvature(self) -> float:
         return 2.0 * abs(self.theta) / self.length
 
 
-class _Spiral:
+class _Spiral(_Curve):
     """Clothoid piece: the curvature linear from k0 to k1 over ``length``, from p0 along h0
-    (the start turn's exit). Position as ``_Turn``'s."""
-    __slots__ = ("x0", "y0", "h0", "k0", "k1", "length", "_knots", "_chords")
+    (the start turn's exit)."""
+    __slots__ = ("h0", "k0", "k1")
 
     def __init__(self, p0, h0: float, k0: float, k1: float, length: float):
-        self.x0, self.y0 = p0
-        self.h0, self.k0, self.k1, self.length = h0, k0, k1, length
-        self._chords = None
-        self._knots = [(0.0, self.x0, self.y0)]
-        step = length / _CLOTHOID_STEPS
-        for k in range(_CLOTHOID_STEPS):
-            d0, x, y = self._knots[-1]
-            dx, dy = self._piece(d0, d0 + step)
-            self._knots.append((d0 + step, x + dx, y + dy))
+        self.h0, self.k0, self.k1 = h0, k0, k1
+        self._tabulate(p0, length)
 
     def _heading(self, d: float) -> float:
         return self.h0 + self.k0 * d + (self.k1 - self.k0) * d * d / (2.0 * self.length)
 
-    _piece = _Turn._piece
-    distance = _Turn.distance
-
-    def at(self, d: float) -> tuple[float, float, float, float, float]:
-        k = min(int(d / self.length * _CLOTHOID_STEPS), _CLOTHOID_STEPS - 1)
-        d0, x, y = self._knots[k]
-        dx, dy = self._piece(d0, d) if d > d0 else (0.0, 0.0)
-        h = self._heading(d)
-        return x + dx, y + dy, math.cos(h), math.sin(h), self.k0 + (self.k1 - self.k0) * d / self.length
+    def _curvature(self, d: float) -> float:
+        return self.k0 + (self.k1 - self.k0) * d / self.length
 
 
 def _turn_shape(theta: float) -> tuple[float, float]:
