@@ -29,7 +29,8 @@ that call it, and Python calls it as it is.
 numba's cache checks only the source file of the kernel it loads; a kernel compiled with a
 kernel or a jitable function of another file would outlive an edit of that file. So the
 cache of every kernel here is stamped with the contents of all the files whose code a kernel
-may hold together (every module of the two cores, and the bridge's kernel modules): one edit
+may hold together (every module of the two cores, the bridge's kernel modules, and the wire
+module whose conversions the batch compiles in, ``_ALSO``): one edit
 recompiles them all, once.
 """
 from __future__ import annotations

@@ -111,6 +111,7 @@ class BatchSensing:
         self.EA = np.stack([e.a for e in est])
         self.EC = np.stack([e.c for e in est])
         self.NG = self.NI = self.NCo = np.zeros((n, 0))
+        self.taken = (0, 0, 0)  # the draws of the last ``draw``
         self.arrays = ()
         self._arrays()
 
@@ -129,7 +130,7 @@ class BatchSensing:
 
     def draw(self, k0: int, k1: int) -> None:
         """Every boat's noise for samples k0 .. k1 - 1, drawn from its generators in turn."""
-        m_g, m_i, m_c = self.needs(k0, k1)
+        m_g, m_i, m_c = self.taken = self.needs(k0, k1)
         n = len(self.gens)
         if self.NG.shape[1] < m_g or self.NI.shape[1] < m_i or self.NCo.shape[1] < m_c:
             self.NG, self.NI, self.NCo = (np.zeros((n, max(m, 1))) for m in (m_g, m_i, m_c))
@@ -142,11 +143,11 @@ class BatchSensing:
         self.SS[:, CUR_GNSS:] = 0.0
 
     def check(self, k0: int, k1: int) -> None:
-        """RuntimeError unless every boat used exactly the draws taken for samples k0 .. k1 - 1."""
+        """RuntimeError unless every boat used exactly the draws ``draw(k0, k1)`` took."""
         used = self.SS[:, CUR_GNSS:]
-        if not (used == np.array(self.needs(k0, k1))).all():
+        if not (used == np.array(self.taken)).all():
             raise RuntimeError(f"samples {k0}..{k1 - 1}: the sensors used other draws than were taken "
-                               f"({used[0].tolist()} against {list(self.needs(k0, k1))})")
+                               f"({used[0].tolist()} against {list(self.taken)})")
 
 
 @kernel(inline=True)
