@@ -72,6 +72,15 @@ def _write(tmp_path, text: str, name: str = "c.toml"):
     (lambda s: s.replace("relative = true", "relative = true\nalso = [\"disturbance.scale\"]"),
      "vary.plant.overrides.m.also"),
     (lambda s: s.replace("relative = true", "relative = true\nalso = [\"scenario.dt\"]"), "vary.plant.overrides.m.also"),
+    (lambda s: s.replace("relative = true", "relative = true\nwith = {\"plant.overrides.I_z\" = [1.0, 2.0]}"),
+     "vary.plant.overrides.m.with"),  # with needs a choice or a grid
+    (lambda s: s.replace("period = 150.0}]", "period = 150.0}]\nwith = {\"scenario.duration\" = [1.0]}"),
+     "vary.reference.with.scenario.duration"),  # one value for two choices (and a fixed key)
+    (lambda s: s.replace("period = 150.0}]", "period = 150.0}]\nwith = {\"estimator.sd_pos\" = [0.01]}"),
+     "vary.reference.with.estimator.sd_pos"),
+    (lambda s: s.replace("period = 150.0}]", "period = 150.0}]\nwith = {\"disturbance.scale\" = [0.0, 1.0]}"),
+     "vary.reference.with"),  # drawn by its own [vary] table
+    (lambda s: s.replace("period = 150.0}]", "period = 150.0}]\nwith = [1.0, 2.0]"), "vary.reference.with"),
 ])
 def test_bad_campaign_files_name_file_and_key(tmp_path, edit, key):
     path = _write(tmp_path, edit(SMALL.format(duration=2.0)))
@@ -283,6 +292,25 @@ seed = 1
 """ + "".join(f'\n[vary."{key}"]\ngrid = [{", ".join(str(1 + i / 1000) for i in range(64))}]\nrelative = true\n'
               for key in ("plant.overrides.m", "plant.overrides.I_z", "controller.k11", "controller.k21",
                           "disturbance.scale"))
+
+
+def test_a_with_key_takes_the_value_at_the_drawn_ones_place(tmp_path):
+    """``with`` pairs a choice's (or a grid's) values with another key's: each run's
+    estimator.sd_pos is the one written beside its reference, and adding it changes no other
+    draw (it draws nothing)."""
+    small = SMALL.format(duration=2.0)
+    paired = small.replace("period = 150.0}]", "period = 150.0}]\nwith = {\"estimator.sd_pos\" = [0.01, 1.3]}")
+    plain = spec.load(_write(tmp_path, small, "plain.toml"))
+    camp = spec.load(_write(tmp_path, paired, "paired.toml"))
+    kinds = {"circle": 0.01, "figure_eight": 1.3}
+    assert {d["reference"]["kind"] for d in camp.draws} == set(kinds)
+    for i, (d, p) in enumerate(zip(camp.draws, plain.draws)):
+        assert d.pop("estimator.sd_pos") == kinds[d["reference"]["kind"]]
+        assert d == p
+        assert camp.scenario(i).estimator.sd_pos == kinds[d["reference"]["kind"]]
+    grid = paired.replace('[vary."reference"]\nchoice', '[vary."reference"]\ngrid')
+    camp = spec.load(_write(tmp_path, grid, "grid.toml"))
+    assert [d["estimator.sd_pos"] for d in camp.draws][:4] == [0.01, 1.3, 0.01, 1.3]
 
 
 def test_a_grid_of_a_billion_points_is_walked_in_bounded_memory(tmp_path):

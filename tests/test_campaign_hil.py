@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import json
 import math
-import re
 import subprocess
 import sys
 from pathlib import Path
@@ -17,7 +16,7 @@ import pytest
 
 from autopilot import variants
 from bridge.campaign import single, spec
-from bridge.config import ConfigError, load_toml
+from bridge.config import load_toml
 
 CAMPAIGNS = Path(spec.__file__).resolve().parent.parent / "campaigns"
 
@@ -144,10 +143,9 @@ def test_categories_are_drawn_per_category(flown):
     assert "rms_by_category.png" in page
 
 
-def test_the_packaged_realistic_campaign_is_the_issues(tmp_path):
+def test_the_packaged_realistic_campaign_is_the_issues():
     """bridge/campaigns/realistic.toml: >= 2,000 runs of 200 s of cs2-hil, every run on the
-    batch engine, the variations asked for. Variants and keys the autopilot does not have yet
-    (the actuator-aware ones) are left out of the copy loaded here, not out of the file."""
+    batch engine, the variations asked for; the estimator is told each receiver's accuracy."""
     path = CAMPAIGNS / "realistic.toml"
     doc = load_toml(path)
     head = doc["campaign"]
@@ -159,16 +157,10 @@ def test_the_packaged_realistic_campaign_is_the_issues(tmp_path):
                                 "autopilot.actuators.rate_scale", "sensors.gnss.grade", "sensors.seed",
                                 "plant.overrides.m", "plant.overrides.I_z", "disturbance.scale",
                                 "disturbance.random.seed", "reference"}
-    known = [c for c in head["controllers"] if c in variants.VARIANTS]
-    text = re.sub(r"^controllers = .*$", f"controllers = {json.dumps(known)}", path.read_text(), flags=re.M)
-    try:
-        camp = spec.load(_write(tmp_path, text))
-    except ConfigError as exc:  # no [autopilot.actuators] yet
-        assert "autopilot" in exc.key, exc
-        text = re.sub(r'\[vary\."autopilot\.actuators\.\w+"\]\nlog_uniform = \[0\.5, 2\.0\]\n', "", text)
-        camp = spec.load(_write(tmp_path, text))
+    camp = spec.load(path)
     assert set(camp.paths.values()) == {"batch"} and camp.scenario(0).duration == 200.0
-    assert {d["sensors.gnss.grade"] for d in camp.draws} == {"rtk", "standard"}
+    assert {(d["sensors.gnss.grade"], d["estimator.sd_pos"]) for d in camp.draws} == {("rtk", 0.0085),
+                                                                                     ("standard", 1.3)}
     assert {d["reference"]["kind"] for d in camp.draws} == {"circle", "sinusoid", "figure_eight"}
 
 

@@ -2,7 +2,9 @@
 to DIR/chunks/<id>.parquet as it finishes, so that ``--resume`` skips what is done.
 
 By default a LocalCluster on loopback (``host="127.0.0.1"``, no dashboard, worker
-processes with one thread each: the work is numpy- or Python-bound); ``scheduler`` names a
+processes with one thread each: the work is numpy- or Python-bound; the workers' statistical
+profiler off: it samples the task's stack every 10 ms for a dashboard there is none of,
+which took 3-5 % of each worker's core from the batch); ``scheduler`` names a
 running one (``dask scheduler`` / ``dask worker``), whose workers must import this project.
 A task runs its chunk on the controller's path (``Campaign.paths``): the batch engine, or
 the single-run core one run after another.
@@ -35,6 +37,7 @@ from bridge.config import ConfigError
 
 PATHS = {"batch": "batch engine (many boats at once)",
          "single": "single-run core (sensors on differing schedules; one run at a time)"}
+LOCAL_WORKERS = {"distributed.worker.profile.enabled": False}  # the local cluster's workers (module docstring)
 LOST_FINAL_ERROR_M = 1.0  # a run that ends farther than this from its reference lost the track
 
 
@@ -224,11 +227,13 @@ def prepare(camp: specs.Campaign, out: Path, resume: bool) -> list[tuple]:
 
 def client_for(workers: int, scheduler: str | None):
     """(client, cluster or None): a loopback LocalCluster unless a scheduler address is given."""
+    import dask
     from distributed import Client, LocalCluster
     if scheduler:
         return Client(scheduler, timeout="30s"), None
-    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
-                           dashboard_address=None, silence_logs=40)
+    with dask.config.set(LOCAL_WORKERS):  # the nannies hand it to their workers
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                               dashboard_address=None, silence_logs=40)
     return Client(cluster), cluster
 
 

@@ -20,6 +20,11 @@
     also = ["plant.overrides.I_z"]      # optional: keys that take the same draw (relative: the
                                         #   same factor, each on its own base value)
 
+    [vary."sensors.gnss.grade"]
+    choice = ["rtk", "standard"]
+    with = {"estimator.sd_pos" = [0.0085, 1.3]}  # optional, for choice and grid: keys that take
+                                        #   the value at the drawn one's place in their own list
+
 Keys are a scenario's dotted keys (``plant.initial_state[1]``, ``disturbance.sinusoid[0].amplitude``,
 ``reference`` for a whole table, ``reference.speed``), plus ``disturbance.scale``, a factor on
 every disturbance amplitude. A relative key the base file does not set is taken from the
@@ -213,10 +218,10 @@ def _distribution(key: str, table: Any, file) -> tuple[str, Any, bool, list[str]
     where = f"vary.{key}"
     if not isinstance(table, dict):
         raise ConfigError(file, where, "expected a table with one of " + ", ".join(DISTRIBUTIONS))
-    unknown = set(table) - set(DISTRIBUTIONS) - {"relative", "also"}
+    unknown = set(table) - set(DISTRIBUTIONS) - {"relative", "also", "with"}
     if unknown:
         raise ConfigError(file, f"{where}.{sorted(unknown)[0]}",
-                          f"unknown key; allowed: {', '.join(DISTRIBUTIONS)}, relative, also")
+                          f"unknown key; allowed: {', '.join(DISTRIBUTIONS)}, relative, also, with")
     also = table.get("also", [])
     if not isinstance(also, list) or not all(isinstance(k, str) for k in also):
         raise ConfigError(file, f"{where}.also", f"expected a list of dotted scenario keys, got {also!r}")
@@ -249,7 +254,25 @@ def _distribution(key: str, table: Any, file) -> tuple[str, Any, bool, list[str]
                                                       for a in arg)):
         raise ConfigError(file, f"{where}.relative",
                           f"needs numbers (uniform, log_uniform, normal, choice, grid), not {kind}")
-    return kind, arg, relative, also
+    return kind, arg, relative, also, _paired(key, table.get("with", {}), kind, arg, file)
+
+
+def _paired(key: str, table: Any, kind: str, arg: list, file) -> dict:
+    """``with``: other keys, each with a list of as many values as ``arg``, taking the value at
+    the place of the one drawn (a choice's or a grid's)."""
+    where = f"vary.{key}.with"
+    if not isinstance(table, dict):
+        raise ConfigError(file, where, f"expected a table of \"dotted.key\" = [values], got {table!r}")
+    if table and kind not in ("choice", "grid"):
+        raise ConfigError(file, where, f"needs a choice or a grid, not {kind}")
+    for other, values in table.items():
+        _path(other, file, f"{where}.{other}")
+        if other in FIXED or other == SCALE_KEY or other == key:
+            raise ConfigError(file, f"{where}.{other}", f"{other!r} cannot follow {key}")
+        if not isinstance(values, list) or len(values) != len(arg):
+            raise ConfigError(file, f"{where}.{other}", f"expected a list of {len(arg)} values, one for each of "
+                              f"{key}'s, got {values!r}")
+    return dict(table)
 
 
 class Draws(Sequence):
@@ -257,7 +280,8 @@ class Draws(Sequence):
     random keys as columns of the draws (8 bytes a run; a choice as indices into its list), grid
     keys from the run's index in mixed radix (the last grid key varies fastest, as
     ``itertools.product`` orders them), so a grid of any size costs its value lists only. A key
-    named in another's ``also`` takes that key's draw; ``factors`` multiply relative keys."""
+    named in another's ``also`` takes that key's draw, one in its ``with`` the value at the drawn
+    one's place; ``factors`` multiply relative keys (not a ``with`` key's values)."""
 
     def __init__(self, vary: dict, runs: int, seed: int, factors: dict | None = None):
         rng = np.random.default_rng(seed)
@@ -279,7 +303,8 @@ class Draws(Sequence):
         self.grid = [(k, vary[k][1]) for k in sorted(k for k, table in vary.items() if table[0] == "grid")]
         self.grid_size = math.prod(len(values) for _, values in self.grid)
         self.also = {other: key for key, table in vary.items() for other in table[3]}  # other -> the key it follows
-        self.keys = sorted(list(self.columns) + [k for k, _ in self.grid] + list(self.also))
+        self.paired = {other: (key, values) for key, table in vary.items() for other, values in table[4].items()}
+        self.keys = sorted(list(self.columns) + [k for k, _ in self.grid] + list(self.also) + list(self.paired))
 
     def with_factors(self, factors: dict) -> "Draws":
         new = copy.copy(self)
@@ -297,13 +322,19 @@ class Draws(Sequence):
         if not 0 <= i < self.runs:
             raise IndexError(f"run {i} of {self.runs}")
         out = {}
+        place = {}  # a choice's or a grid key's drawn place in its list
         for key, (kind, col, arg) in self.columns.items():
             x = col[i]
+            if kind == "choice":
+                place[key] = int(x)
             out[key] = arg[int(x)] if kind == "choice" else (int(x) if kind == "integers" else float(x))
         index = i % self.grid_size if self.grid else 0
         for key, values in reversed(self.grid):
             index, digit = divmod(index, len(values))
+            place[key] = digit
             out[key] = values[digit]
+        for other, (key, values) in self.paired.items():
+            out[other] = copy.deepcopy(values[place[key]])
         for other, key in self.also.items():
             out[other] = copy.deepcopy(out[key])
         for key, factor in self.factors.items():
@@ -360,12 +391,13 @@ def load(path: str | Path) -> Campaign:
             raise ConfigError(file, f"vary.{key}", "cannot vary within a campaign (one time grid, model and "
                               "network per batch); set it in [set] or the base scenario")
         vary[key] = _distribution(key, table, file)
-    linked = [(key, other) for key, table in vary.items() for other in table[3]]
-    for key, other in linked:
-        if other in vary or sum(o == other for _, o in linked) > 1:
-            raise ConfigError(file, f"vary.{key}.also", f"{other!r} is drawn by another [vary] table")
+    linked = [(key, other, "also") for key, table in vary.items() for other in table[3]] + \
+        [(key, other, "with") for key, table in vary.items() for other in table[4]]
+    for key, other, how in linked:
+        if other in vary or sum(o == other for _, o, _ in linked) > 1:
+            raise ConfigError(file, f"vary.{key}.{how}", f"{other!r} is drawn by another [vary] table")
     factors = {}
-    for key, (_, _, relative, also) in vary.items():
+    for key, (_, _, relative, also, _) in vary.items():
         if relative:
             for other in also:
                 factors[other] = _base_value(base_sc, base, other, file, f"vary.{key}.also")
