@@ -1,6 +1,7 @@
 """Boat-steps/s of the campaign's batch engine (`paper` controller) at 1, 100, 1,000 and
 10,000 boats, in one process and on two Dask worker processes, beside the single
-in-process run (`msv-hil run --transport inprocess`) measured in the same run; the
+in-process run (`msv-hil run --transport inprocess`, the median of three) measured in the
+same run, each boat flying the single run's 60 s where the budget allows; the
 memory a boat takes in the batch (tracemalloc's peak over a 1,000-boat batch); and the
 batch engine on the boat with thrusters and ground-truth sensing (cs2-hil-truth under
 `paper-aw`, 1,000 boats in one process); and the realistic boat a realistic campaign flies
@@ -20,11 +21,13 @@ import tracemalloc
 
 from bridge import inprocess
 from bridge.campaign.engine import simulate
+from bridge.campaign.runner import client_for
 from bridge.campaign.single import simulate as simulate_single
 from bridge.scenario import load
 
 BOATS = (1, 100, 1000, 10000)
-BUDGET = 2e6  # boat-steps per measurement: a few seconds each
+BUDGET = 6e6  # boat-steps per measurement: a few seconds each
+SINGLE_RUNS = 3  # single in-process runs timed; the ratio is to their median
 
 
 def _scenario(samples: int):
@@ -33,8 +36,10 @@ def _scenario(samples: int):
     return dataclasses.replace(sc, duration=duration, settle_time=0.0)
 
 
-def _samples(n: int, quick: bool) -> int:
-    return int(max(50, min(1000, (BUDGET / (4 if quick else 1)) / n)))
+def _samples(n: int, quick: bool, longest: int) -> int:
+    """Samples per boat: the single run's ``longest`` where the budget allows (each boat flies
+    what the single run flies, its setup spread over as many steps), fewer for many boats."""
+    return int(max(50, min(longest, (BUDGET / (12 if quick else 1)) / n)))
 
 
 def _split(scs, parts: int):
@@ -47,16 +52,13 @@ def _warm() -> None:
     simulate([_scenario(2)] * 2, "paper")
 
 
-def batch_rates(quick: bool = False) -> dict:
-    from distributed import Client, LocalCluster
+def batch_rates(quick: bool = False, longest: int = 6000) -> dict:
     out = {"one_process": {}, "two_workers": {}}
-    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                           dashboard_address=None, silence_logs=40)
-    client = Client(cluster)
+    client, cluster = client_for(2, None)  # the campaign's own local cluster
     try:
         client.run(_warm)  # imports done and the kernels loaded before timing
         for n in BOATS:
-            samples = _samples(n, quick)
+            samples = _samples(n, quick, longest)
             scs = [_scenario(samples)] * n
             t0 = time.perf_counter()
             simulate(scs, "paper")
@@ -87,11 +89,12 @@ def memory_per_boat(n: int = 1000) -> float:
 def measure(quick: bool = False) -> dict:
     sc = load("paper").with_duration(20.0 if quick else 60.0)
     inprocess.run(sc.with_duration(1.0, settle_time=0.5), "paper")  # kernels loaded, as for the batch
-    single = inprocess.run(sc, "paper")
-    single_rate = sc.samples / single.wall_time_s
-    rates = batch_rates(quick)
+    singles = sorted(sc.samples / inprocess.run(sc, "paper").wall_time_s for _ in range(SINGLE_RUNS))
+    single_rate = singles[len(singles) // 2]  # the median: one run's time swings by a quarter here
+    rates = batch_rates(quick, sc.samples)
     best = max(v["boat_steps_per_s"] for group in rates.values() for v in group.values())
-    return {"single_inprocess_steps_per_s": single_rate, "single_duration_s": sc.duration, **rates,
+    return {"single_inprocess_steps_per_s": single_rate, "single_inprocess_runs_steps_per_s": singles,
+            "single_duration_s": sc.duration, **rates,
             "best_boat_steps_per_s": best, "best_to_single": best / single_rate,
             "memory_per_boat_bytes": memory_per_boat(), "thrusters": thrusters_rate(quick),
             "realistic": realistic_rate(quick)}
@@ -100,7 +103,7 @@ def measure(quick: bool = False) -> dict:
 def thrusters_rate(quick: bool = False, n: int = 1000) -> dict:
     """Boat-steps/s of the batch engine on cs2-hil-truth (thrusters, its sea, ground truth)."""
     sc = load("cs2-hil-truth")
-    sc = sc.with_duration(_samples(n, quick) * sc.sensor_period, settle_time=0.0)
+    sc = sc.with_duration(_samples(n, quick, 1000) * sc.sensor_period, settle_time=0.0)
     simulate([sc, sc], "paper-aw")  # loaded
     t0 = time.perf_counter()
     simulate([sc] * n, "paper-aw")
@@ -111,7 +114,7 @@ def realistic_rate(quick: bool = False, n: int = 1000) -> dict:
     """Boat-steps/s on cs2-hil (what realistic.toml flies): the batch engine over ``n`` boats,
     each with its own sensor seed, and the single-run core over two runs."""
     sc = load("cs2-hil")
-    sc = sc.with_duration(_samples(n, quick) * sc.sensor_period, settle_time=0.0)
+    sc = sc.with_duration(_samples(n, quick, 1000) * sc.sensor_period, settle_time=0.0)
     boats = [dataclasses.replace(sc, sensors={**sc.sensors, "seed": i}) for i in range(n)]
     simulate(boats[:2], "noise-aware-aw")  # loaded
     t0 = time.perf_counter()
@@ -128,12 +131,17 @@ def realistic_rate(quick: bool = False, n: int = 1000) -> dict:
 def report_lines(v: dict) -> list[str]:
     lines = ["", "## Campaign batch engine", "",
              f"`paper` controller, boat-steps per second of the batch engine beside the single in-process run "
-             f"in the same run ({v['single_inprocess_steps_per_s']:.0f} steps/s, {v['single_duration_s']:g} s "
-             f"`paper`). Two workers: a local Dask cluster, the boats split into two tasks.", "",
-             "| boats | one process | two workers |", "|---|---|---|"]
+             f"in the same run ({v['single_inprocess_steps_per_s']:.0f} steps/s, the median of "
+             f"{', '.join(f'{x:,.0f}' for x in v['single_inprocess_runs_steps_per_s'])} over "
+             f"{v['single_duration_s']:g} s `paper`). Each boat flies the single run's samples where {BUDGET:,.0f} boat-steps a measurement "
+             f"allow (its setup spread over as many steps as the single run's loop), fewer when there are many "
+             f"boats; the batch's time includes building the boats, the single run's does not. Two workers: the "
+             f"campaign's local Dask cluster (`bridge.campaign.runner.client_for`), the boats split into two tasks.",
+             "", "| boats | samples a boat | one process | two workers |", "|---|---|---|---|"]
     for n, one in v["one_process"].items():
         two = v["two_workers"][n]
-        lines.append(f"| {int(n):,} | {one['boat_steps_per_s']:,.0f} | {two['boat_steps_per_s']:,.0f} |")
+        lines.append(f"| {int(n):,} | {one['samples']:,} | {one['boat_steps_per_s']:,.0f} | "
+                     f"{two['boat_steps_per_s']:,.0f} |")
     lines += ["", f"Best: {v['best_boat_steps_per_s']:,.0f} boat-steps/s, {v['best_to_single']:.0f}x the single run; "
               f"memory per boat {v['memory_per_boat_bytes'] / 1024:.1f} KiB (tracemalloc peak over 1,000 boats)."]
     if "thrusters" in v:
