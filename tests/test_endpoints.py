@@ -255,3 +255,24 @@ def test_signed_lockstep_over_tcp_carries_13_more_bytes_a_frame_and_rejects_noth
     assert link["tx_bytes"]["telemetry"] == (sizes["ODOMETRY"] + budget.SIGNATURE_BYTES) * 100
     assert link["rx_bytes"]["setpoint"] == (sizes["HIL_ACTUATOR_CONTROLS"] + budget.SIGNATURE_BYTES) * link["rx"]["setpoint"]
     assert link["rx"]["ack"] == 100 and info["plant"]["rejected"] == {} and info["resends"] == 0
+
+
+def test_free_ports_lie_below_the_kernels_ephemeral_range_and_are_never_handed_out_twice():
+    """The ports the launcher and the tests give their children are picked below the range the
+    kernel hands to unbound sockets (so no send socket or connect of any process takes one
+    between the pick and the child's bind), distinct, free at the pick, and not repeated
+    within a process."""
+    from bridge.link import transport
+    low = transport._ephemeral_low()
+    if low is None:
+        pytest.skip("the kernel does not say its ephemeral range here")
+    udp = [p for _ in range(20) for p in free_udp_ports(5)]
+    tcp = [p for _ in range(20) for p in transport.free_tcp_ports(5)]
+    for ports, kind in ((udp, socket.SOCK_DGRAM), (tcp, socket.SOCK_STREAM)):
+        assert len(set(ports)) == len(ports) == 100
+        assert all(transport.PICK_FLOOR <= p < low for p in ports), ports
+        s = socket.socket(socket.AF_INET, kind)
+        try:
+            s.bind((LOOPBACK, ports[-1]))  # still free: nothing held it
+        finally:
+            s.close()

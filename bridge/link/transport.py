@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import errno
 import os
+import random
 import socket
 import struct
 import sys
@@ -345,23 +346,64 @@ class MemoryLink:
 
 
 def free_udp_ports(n: int) -> list[int]:
-    """n distinct free UDP ports on 127.0.0.1 (bound, read and released together)."""
+    """n distinct free UDP ports on 127.0.0.1 (``_free_ports``)."""
     return _free_ports(n, socket.SOCK_DGRAM)
 
 
 def free_tcp_ports(n: int) -> list[int]:
-    """n distinct free TCP ports on 127.0.0.1 (for zenoh endpoints)."""
+    """n distinct free TCP ports on 127.0.0.1 (for zenoh endpoints; ``_free_ports``)."""
     return _free_ports(n, socket.SOCK_STREAM)
 
 
+PICK_FLOOR = 20000  # the lowest port picked: above MAVLink's customary ones (14540-14560, 18570)
+_EPHEMERAL = "/proc/sys/net/ipv4/ip_local_port_range"
+_handed: set[tuple[int, int]] = set()  # (socket kind, port) handed out by this process
+
+
+def _ephemeral_low() -> int | None:
+    """The first port of the kernel's ephemeral range, where the system says (Linux)."""
+    try:
+        with open(_EPHEMERAL) as f:
+            return int(f.read().split()[0])
+    except (OSError, ValueError, IndexError):
+        return None
+
+
 def _free_ports(n: int, kind: int) -> list[int]:
+    """n distinct ports free now, bound and released together, each for a process to bind
+    soon after. Picked at random below the kernel's ephemeral range where it is known: a port
+    the kernel gives some socket of any process (a send socket's or a connect's) between our
+    pick and that bind could otherwise be one of ours (seen once in a suite run: `cannot bind
+    UDP 127.0.0.1:40218: Address already in use`). A port this process handed out before is
+    not handed out again. Elsewhere the kernel picks (bind to port 0)."""
+    low = _ephemeral_low()
     socks = []
     try:
-        for _ in range(n):
-            s = socket.socket(socket.AF_INET, kind)
-            s.bind((LOOPBACK, 0))
-            socks.append(s)
-        return [s.getsockname()[1] for s in socks]
+        if low is None or low - PICK_FLOOR < 1000:
+            for _ in range(n):
+                s = socket.socket(socket.AF_INET, kind)
+                socks.append(s)
+                s.bind((LOOPBACK, 0))
+        else:
+            rng = random.Random()  # seeded from the system: two processes pick apart
+            for _ in range(100 * n + 1000):
+                if len(socks) == n:
+                    break
+                port = rng.randrange(PICK_FLOOR, low)
+                if (kind, port) in _handed:
+                    continue
+                s = socket.socket(socket.AF_INET, kind)
+                try:
+                    s.bind((LOOPBACK, port))
+                except OSError:
+                    s.close()
+                    continue
+                socks.append(s)
+            if len(socks) < n:
+                raise OSError(errno.EADDRINUSE, f"no {n} free ports on {LOOPBACK} in {PICK_FLOOR}-{low - 1}")
+        ports = [s.getsockname()[1] for s in socks]
+        _handed.update((kind, p) for p in ports)
+        return ports
     finally:
         for s in socks:
             s.close()
