@@ -3,8 +3,8 @@ to DIR/chunks/<id>.parquet as it finishes, so that ``--resume`` skips what is do
 
 By default a LocalCluster on loopback (``host="127.0.0.1"``, no dashboard, worker
 processes with one thread each: the work is numpy- or Python-bound; the workers' statistical
-profiler off: it samples the task's stack every 10 ms for a dashboard there is none of,
-which took 3-5 % of each worker's core from the batch); ``scheduler`` names a
+profiler off: it would wake every 10 ms to sample the task's stack for a dashboard there is
+none of); ``scheduler`` names a
 running one (``dask scheduler`` / ``dask worker``), whose workers must import this project.
 A task runs its chunk on the controller's path (``Campaign.paths``): the batch engine, or
 the single-run core one run after another.
