@@ -1,7 +1,8 @@
 """Boat-steps/s of the campaign's batch engine (`paper` controller) at 1, 100, 1,000 and
 10,000 boats, in one process and on two Dask worker processes, beside the single
 in-process run (`msv-hil run --transport inprocess`, the median of three) measured in the
-same run, each boat flying the single run's 60 s where the budget allows; the
+same run, each boat flying the single run's 60 s where the budget allows, and each of the
+three single runs paired with a two-worker batch timed just after it (their ratio); the
 memory a boat takes in the batch (tracemalloc's peak over a 1,000-boat batch); and the
 batch engine on the boat with thrusters and ground-truth sensing (cs2-hil-truth under
 `paper-aw`, 1,000 boats in one process); and the realistic boat a realistic campaign flies
@@ -18,6 +19,8 @@ import dataclasses
 import json
 import time
 import tracemalloc
+from statistics import median
+from typing import Callable
 
 from bridge import inprocess
 from bridge.campaign.engine import simulate
@@ -27,7 +30,8 @@ from bridge.scenario import load
 
 BOATS = (1, 100, 1000, 10000)
 BUDGET = 6e6  # boat-steps per measurement: a few seconds each
-SINGLE_RUNS = 3  # single in-process runs timed; the ratio is to their median
+PAIRS = 3  # single in-process runs, each timed just before a two-worker batch of 1,000 boats
+PAIRED_BOATS = 1000
 
 
 def _scenario(samples: int):
@@ -52,8 +56,18 @@ def _warm() -> None:
     simulate([_scenario(2)] * 2, "paper")
 
 
-def batch_rates(quick: bool = False, longest: int = 6000) -> dict:
-    out = {"one_process": {}, "two_workers": {}}
+def _two_workers(client, scs) -> float:
+    """Boat-steps/s of ``scs`` split into two tasks on the cluster's two workers."""
+    t0 = time.perf_counter()
+    client.gather([client.submit(simulate, p, "paper", pure=False) for p in _split(scs, 2)])
+    return len(scs) * scs[0].samples / (time.perf_counter() - t0)
+
+
+def batch_rates(single: Callable[[], float], quick: bool = False, longest: int = 6000) -> dict:
+    """The table's rates, then PAIRS pairs of a single run (``single()``: its steps/s) and the
+    two-worker batch of PAIRED_BOATS just after it: their ratio, taken within seconds, does not
+    ride on the machine's swings between the table's rows."""
+    out = {"one_process": {}, "two_workers": {}, "pairs": []}
     client, cluster = client_for(2, None)  # the campaign's own local cluster
     try:
         client.run(_warm)  # imports done and the kernels loaded before timing
@@ -64,13 +78,13 @@ def batch_rates(quick: bool = False, longest: int = 6000) -> dict:
             simulate(scs, "paper")
             wall = time.perf_counter() - t0
             out["one_process"][str(n)] = {"samples": samples, "boat_steps_per_s": n * samples / wall}
-            parts = _split(scs, 2)
-            t0 = time.perf_counter()
-            futures = [client.submit(simulate, p, "paper", pure=False) for p in parts]
-            client.gather(futures)
-            wall = time.perf_counter() - t0
-            out["two_workers"][str(n)] = {"samples": samples, "tasks": len(parts),
-                                          "boat_steps_per_s": n * samples / wall}
+            out["two_workers"][str(n)] = {"samples": samples, "tasks": 2 if n > 1 else 1,
+                                          "boat_steps_per_s": _two_workers(client, scs)}
+        scs = [_scenario(_samples(PAIRED_BOATS, quick, longest))] * PAIRED_BOATS
+        for _ in range(PAIRS):
+            one = single()
+            batch = _two_workers(client, scs)
+            out["pairs"].append({"single_steps_per_s": one, "batch_boat_steps_per_s": batch, "ratio": batch / one})
     finally:
         client.close()
         cluster.close()
@@ -89,12 +103,12 @@ def memory_per_boat(n: int = 1000) -> float:
 def measure(quick: bool = False) -> dict:
     sc = load("paper").with_duration(20.0 if quick else 60.0)
     inprocess.run(sc.with_duration(1.0, settle_time=0.5), "paper")  # kernels loaded, as for the batch
-    singles = sorted(sc.samples / inprocess.run(sc, "paper").wall_time_s for _ in range(SINGLE_RUNS))
+    rates = batch_rates(lambda: sc.samples / inprocess.run(sc, "paper").wall_time_s, quick, sc.samples)
+    singles = sorted(p["single_steps_per_s"] for p in rates["pairs"])
     single_rate = singles[len(singles) // 2]  # the median: one run's time swings by a quarter here
-    rates = batch_rates(quick, sc.samples)
-    best = max(v["boat_steps_per_s"] for group in rates.values() for v in group.values())
+    best = max(v["boat_steps_per_s"] for group in ("one_process", "two_workers") for v in rates[group].values())
     return {"single_inprocess_steps_per_s": single_rate, "single_inprocess_runs_steps_per_s": singles,
-            "single_duration_s": sc.duration, **rates,
+            "single_duration_s": sc.duration, **rates, "paired_ratio": median(p["ratio"] for p in rates["pairs"]),
             "best_boat_steps_per_s": best, "best_to_single": best / single_rate,
             "memory_per_boat_bytes": memory_per_boat(), "thrusters": thrusters_rate(quick),
             "realistic": realistic_rate(quick)}
@@ -142,8 +156,15 @@ def report_lines(v: dict) -> list[str]:
         two = v["two_workers"][n]
         lines.append(f"| {int(n):,} | {one['samples']:,} | {one['boat_steps_per_s']:,.0f} | "
                      f"{two['boat_steps_per_s']:,.0f} |")
-    lines += ["", f"Best: {v['best_boat_steps_per_s']:,.0f} boat-steps/s, {v['best_to_single']:.0f}x the single run; "
-              f"memory per boat {v['memory_per_boat_bytes'] / 1024:.1f} KiB (tracemalloc peak over 1,000 boats)."]
+    lines += ["", f"Best: {v['best_boat_steps_per_s']:,.0f} boat-steps/s; memory per boat "
+              f"{v['memory_per_boat_bytes'] / 1024:.1f} KiB (tracemalloc peak over 1,000 boats).",
+              "", f"**The batch against the single run: {v['paired_ratio']:.0f}x**, the median of three pairs, each "
+              f"single run timed just before a two-worker batch of {PAIRED_BOATS:,} boats (boat-steps/s over "
+              f"steps/s): " + "; ".join(f"{p['batch_boat_steps_per_s']:,.0f} / {p['single_steps_per_s']:,.0f} = "
+                                        f"{p['ratio']:.0f}x" for p in v["pairs"])
+              + f". Within a pair the two are seconds apart; the best above over the median single run "
+              f"({v['best_to_single']:.0f}x) mixes moments minutes apart, and this machine's speed swings by up "
+              f"to a half between them."]
     if "thrusters" in v:
         t = v["thrusters"]
         lines += ["", f"The boat with thrusters and ground-truth sensing (cs2-hil-truth, `paper-aw`), batch engine, "
