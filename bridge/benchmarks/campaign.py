@@ -78,7 +78,7 @@ def batch_rates(single: Callable[[], float], quick: bool = False, longest: int =
             simulate(scs, "paper")
             wall = time.perf_counter() - t0
             out["one_process"][str(n)] = {"samples": samples, "boat_steps_per_s": n * samples / wall}
-            out["two_workers"][str(n)] = {"samples": samples, "tasks": 2 if n > 1 else 1,
+            out["two_workers"][str(n)] = {"samples": samples, "tasks": len(_split(scs, 2)),
                                           "boat_steps_per_s": _two_workers(client, scs)}
         scs = [_scenario(_samples(PAIRED_BOATS, quick, longest))] * PAIRED_BOATS
         for _ in range(PAIRS):
