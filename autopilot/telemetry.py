@@ -15,7 +15,8 @@ Identity: MAV_AUTOPILOT_ARDUPILOTMEGA with MAV_TYPE_SURFACE_BOAT, so QGroundCont
 ArduPilot Rover plugin and MAVProxy and pymavlink Rover's mode names (docs/ground-station.md
 says what that commits the boat to). GPS_RAW_INT is the telemetry's position as a perfect
 3-D fix (satellites unknown); BATTERY_STATUS the simulated battery (``autopilot.battery``);
-MISSION_CURRENT the mission's progress; FENCE_STATUS is sent only while a fence is stored.
+MISSION_CURRENT the mission's progress; FENCE_STATUS is sent only while a fence is stored, and
+at once on a new breach (``autopilot.ground_station``).
 """
 from __future__ import annotations
 
@@ -207,10 +208,13 @@ class Reporter:
         v = self.node.vehicle
         if v.fence.empty:
             return []
-        kind = mavlink.FENCE_BREACH_BOUNDARY if v.fence_breached else mavlink.FENCE_BREACH_NONE
-        m = self.codec.mav.fence_status_encode(int(v.fence_breached), v.breach_count, kind,
-                                               int(v.breach_t * 1000) & 0xFFFFFFFF)
-        return [self.codec.pack(m)]
+        return [self.fence_status(v.fence_breached, v.breach_count, v.breach_t)]
+
+    def fence_status(self, breached: bool, count: int, breach_t: float) -> bytes:
+        """FENCE_STATUS: now (the stream), or as it was at a new breach (told at once)."""
+        kind = mavlink.FENCE_BREACH_BOUNDARY if breached else mavlink.FENCE_BREACH_NONE
+        m = self.codec.mav.fence_status_encode(int(breached), count, kind, int(breach_t * 1000) & 0xFFFFFFFF)
+        return self.codec.pack(m)
 
     def _attitude(self) -> list[bytes]:
         ms, st = self._sample()

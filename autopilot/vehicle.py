@@ -92,6 +92,7 @@ class Vehicle:
         self.fence_breached = False
         self.breach_count = 0
         self.breach_t = 0.0
+        self.breaches: deque[tuple[int, float]] = deque(maxlen=32)  # (count, t) of each new breach, for FENCE_STATUS
         self.battery_failsafe = False
         self.guided_target: Point | None = None
         self.target: Point | None = None  # where GUIDED or RTL goes, until reached
@@ -306,6 +307,7 @@ class Vehicle:
         if breached and not self.fence_breached:
             self.breach_count += 1
             self.breach_t = self.t
+            self.breaches.append((self.breach_count, self.t))
             action = self.settings.fence_action
             self.notices.append((CRITICAL, f"Fence breach: {_ACTIONS[action]}"))
             self._failsafe_action(action)

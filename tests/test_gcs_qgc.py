@@ -227,8 +227,10 @@ def test_qgroundcontrol_rover_plugin_flies_the_operators_day(tmp_path):
         assert sys_status.onboard_control_sensors_health & mavlink.MAV_SYS_STATUS_GEOFENCE  # inside: healthy
         assert _go_to(gcs, 0.0, 6.0).result == mavlink.MAV_RESULT_ACCEPTED
         gcs.wait("STATUSTEXT", lambda m: m.text == "Fence breach: RTL", timeout=60)
-        status = gcs.wait("FENCE_STATUS", lambda m: m.breach_count == 1)  # (1 Hz: the breach itself may be over)
-        assert status.breach_time > 0
+        # the breach's own FENCE_STATUS, sent at once (it may be over before the 1 Hz stream's next,
+        # and turning back the boat may breach again: the first one told is the first breach)
+        status = gcs.wait("FENCE_STATUS", lambda m: m.breach_count > 0)
+        assert status.breach_count == 1 and status.breach_status == 1 and status.breach_time > 0
         gcs.wait("STATUSTEXT", lambda m: m.text == "Mode RTL")  # (over before a HEARTBEAT, in lockstep)
         gcs.wait("STATUSTEXT", lambda m: m.text == "Reached rally point", timeout=60)
         gcs.wait("HEARTBEAT", lambda m: m.custom_mode == ROVER_MODES["Hold"])

@@ -3,6 +3,7 @@ page, the mission path, arming and parameter writes through the node, the missio
 protocol and bad input."""
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
 import subprocess
@@ -12,6 +13,7 @@ from pathlib import Path
 import pytest
 
 from autopilot.backstepping import K41
+from autopilot.fence import Fence
 from autopilot.gcs_link import parse_endpoint
 from autopilot.geodesy import to_global
 from autopilot.ground_station import GroundStation
@@ -386,6 +388,27 @@ def test_fence_and_rally_lists_are_stored_and_bad_ones_refused_whole():
     assert count.count == 4
     ack, = loop.send(loop.gcs.mav.mission_clear_all_encode(1, 1, mavlink.MAV_MISSION_TYPE_FENCE))
     assert ack.type == mavlink.MAV_MISSION_ACCEPTED and loop.node.vehicle.fence.empty
+
+
+def test_each_new_fence_breach_is_told_at_once_with_its_count_but_not_twice_within_a_second():
+    """A breach may be over before the 1 Hz FENCE_STATUS (a lockstep boat turning back fast):
+    its own FENCE_STATUS goes out at once, as it was at the breach (ArduPilot's AC_Fence)."""
+    loop = Loop()
+    v = loop.node.vehicle
+    v.settings = dataclasses.replace(v.settings, fence_action=0)  # report only: the boat keeps its path
+    loop.steps(5)
+    loop.ground.periodic(0.0)  # every stream once; none due again before 0.1 s
+    told = []
+    while v.t < 2.5:
+        v.set_fence(Fence(exclusion_circles=((tuple(v.state[:2]), 1.0),)))  # about the boat: a new breach
+        loop.steps(1)
+        told += [(m.breach_status, m.breach_count, m.breach_time, m.breach_type) for f in loop.ground.periodic(0.05)
+                 for m in loop.gcs.decode(f) if m.get_type() == "FENCE_STATUS"]
+    assert v.breach_count > 200  # one per sample
+    assert len(told) == 3 and told[0][1] == 1
+    assert all(s == 1 and k == mavlink.FENCE_BREACH_BOUNDARY for s, _, _, k in told)
+    for (_, n0, t0, _), (_, n1, t1, _) in zip(told, told[1:]):  # the first breach 1 s on, samples of 10 ms
+        assert 999 <= t1 - t0 <= 1011 and n1 - n0 == round((t1 - t0) / 10)
 
 
 def test_position_targets_in_guided_and_ping():
