@@ -217,6 +217,20 @@ exit): paper within 0.03 m from 3 of 8 (worst 0.044 m, 315 deg), cs2-hil ``noise
 worst 0.095 m, ``paper`` two corners passed at 0.501 / 0.507 m. Not tried: a pivot start
 (ArduPilot Rover's WP_PIVOT_ANGLE; the turn on the spot measured above slid 0.4 m sideways:
 CyberShip II has no lateral thrust, its yaw moment makes sway).
+
+**Chasing a target beyond its leash** (``CHASE_TURN_SHARE``). Farther than its leash the
+target waits and the boat makes for it by pure pursuit. The speed asked then was LOS_ALONG d,
+capped at the path's top speed: 0.2 m/s, whose turn at the r* clamp is U / TURN_RATE_RAD_S =
+0.67 m wide, about the leash itself (0.65 m). A boat beside its target as far off as that
+orbits it at the clamp for ever (a fast host's ground-station test: a mission entered from a
+boat holding in GUIDED, the target 0.86 m off, the boat circling it at 0.7 m for 900 s; 2 of 61
+timelines of that day drawn in process). Now the speed is also at most the one at which the
+circle through the target, curvature 2 sin(eta) / d with eta its bearing off the bow (the
+geometry of L1 guidance, Park, Deyst & How 2004), needs CHASE_TURN_SHARE = half of the clamp
+(the other half: the outward slide of a turn at low speed): U <= 0.5 * 0.3 d / (2 |sin eta|),
+so a boat with its target abeam slows and turns onto it, and one heading for it is not slowed.
+The squares from rest (paper and cs2-hil, ``python -m bridge.missions``) never chase: their
+figures are unchanged bit for bit.
 """
 from __future__ import annotations
 
@@ -256,6 +270,8 @@ LOS_CRAB_FULL_SHARE = 0.7  # the measured crab is taken (at LOS_CRAB_GAIN) from 
 LOS_START_KAPPA = 3.0  # 1/m: on a start turn the heading asked turns at most LOS_START_R_MIN + this * surge
 LOS_START_R_MIN = 0.05  # rad/s: ... so a boat at rest gathers way along its heading before it turns
 LOS_BLEND_M = 0.3  # m: over the last this much of a path that ends, the law's own tracking takes over
+CHASE_TURN_SHARE = 0.5  # chasing a target beyond its leash, the speed asked turns the boat onto the circle
+# through it (curvature 2 sin(eta) / d) at this share of TURN_RATE_RAD_S (the rest: the outward slide)
 WAIT_POWER = 2  # with line-of-sight steering U_d in the update law is scaled by cos(heading error)^this,
 WAIT_SHARE = 0.3  # ... the cosine at least this (the target creeps on while the boat turns to it)
 START_EXIT_RATE = 1.0  # 1/m^2: a start turn onto a first corner that turns its way ends in a clothoid, its
@@ -735,8 +751,10 @@ class Target:
         elif dt > 0.0:
             self.vf += (1.0 - math.exp(-dt / LOS_CRAB_S)) * (v - self.vf)
         ground = max(LOS_MIN_U, self.sd + LOS_ALONG * self.lead)  # the speed over ground asked
-        if chase:
-            ground = max(LOS_MIN_U, min(p.top_speed, LOS_ALONG * dist))
+        if chase:  # no faster than the boat can turn onto the circle through the target
+            eta = abs(math.sin(chi - psi))  # the target's bearing off the bow
+            ground = max(LOS_MIN_U, min(p.top_speed, LOS_ALONG * dist,
+                                        CHASE_TURN_SHARE * TURN_RATE_RAD_S * dist / (2.0 * max(eta, 1e-9))))
 
         self.u_d = max(math.sqrt(max(ground * ground - self.vf * self.vf, 0.0)), LOS_SURGE_SHARE * ground)
         self.blend = 1.0 if p.periodic else min(1.0, max(0.0, (p.length - self.s) / LOS_BLEND_M))

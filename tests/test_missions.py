@@ -9,7 +9,7 @@ import math
 import pytest
 
 from autopilot.guidance import Target
-from autopilot.vehicle import GUIDED, HOLD, LOITER
+from autopilot.vehicle import AUTO, GUIDED, HOLD, LOITER
 from bridge.missions import Rig, guided, loiter, square, square_across
 from bridge.scenario import load
 
@@ -72,6 +72,25 @@ def test_a_new_target_continues_from_the_virtual_target_and_a_repeated_one_chang
     assert _bare(after)(v.t)[:4] == pytest.approx(_bare(first)(v.t)[:4], abs=1e-9)  # without it: the same velocity
     rig.run(lambda: after.done, 60.0)
     assert after.done and math.dist(rig.position, (4.0, 3.0)) < 0.3
+
+
+def test_a_mission_started_from_a_boat_holding_in_guided_gets_under_way(paper):
+    """The timeline of a ground station's day that deadlocked (tests/test_gcs_pymavlink.py on a
+    fast host): disarmed 18.73 s, armed, GUIDED at 32.28 s (holding where it drifted to), AUTO at
+    56.07 s. The new path's target started 0.86 m off, beyond its leash, so it waited while the
+    boat chased it at 0.2 m/s, whose turn at the r* clamp (0.3 rad/s) is 0.67 m wide: the boat
+    orbited it at 0.7 m for 900 s. Chased no faster than it can turn onto it, it gets there."""
+    rig = Rig(paper, 0.0, mode=HOLD)
+    v = rig.vehicle
+    v.arm(False)
+    rig.run(lambda: False, 18.73)
+    v.arm(True)
+    rig.run(lambda: False, 32.28 - 18.73)
+    v.set_mode(GUIDED)
+    rig.run(lambda: False, 56.07 - 32.28)
+    v.set_mission([(1, (4.0, 0.0)), (2, (4.0, 4.0)), (3, (0.0, 4.0))])
+    v.set_mode(AUTO)
+    assert rig.run(lambda: v.next_wp > 0, 60.0)  # the first waypoint, 4.5 m on: 27.6 s (stuck before)
 
 
 def test_hold_after_guided_stops_on_the_virtual_targets_course(paper):

@@ -125,7 +125,8 @@ def test_returns_plain_floats():
 
 
 # ----------------------------------------------------------------------------- paths and the virtual target
-from autopilot.guidance import ACCEL_M_S2, BRAKE_M_S2, CORNER_SHARE, K_S, Target, legs, loiter, stop  # noqa: E402
+from autopilot.guidance import (ACCEL_M_S2, BRAKE_M_S2, CHASE_TURN_SHARE, CORNER_SHARE, K_S, LOS_MIN_U,  # noqa: E402
+                                 TURN_RATE_RAD_S, Target, legs, loiter, stop)
 
 points = st.lists(st.tuples(st.floats(-20.0, 20.0, **finite), st.floats(-20.0, 20.0, **finite)), min_size=1, max_size=6)
 headings = st.one_of(st.none(), st.floats(-math.pi, math.pi, **finite))
@@ -177,6 +178,27 @@ def test_the_tangent_and_curvature_are_the_derivatives_of_the_path(waypoints, he
     assert (xp - xm) / (2 * h) == pytest.approx(tx, abs=1e-5) and (yp - ym) / (2 * h) == pytest.approx(ty, abs=1e-5)
     assert (txp - txm) / (2 * h) == pytest.approx(-k * ty, abs=1e-3 * (1 + abs(k)))
     assert (typ - tym) / (2 * h) == pytest.approx(k * tx, abs=1e-3 * (1 + abs(k)))
+
+
+@settings(max_examples=200, deadline=None)
+@given(bearing=st.floats(-math.pi, math.pi), dist=st.floats(0.0, 10.0), heading=st.floats(-math.pi, math.pi),
+       speed=st.floats(0.05, 0.5))
+def test_a_target_beyond_its_leash_is_chased_no_faster_than_the_boat_can_turn_onto_it(bearing, dist, heading, speed):
+    """Chasing a waiting target (beyond its leash) the boat is asked a speed over ground U at which
+    the circle through the target, curvature 2 sin(eta) / d (eta its bearing off the bow), needs no
+    more than CHASE_TURN_SHARE of the r* clamp: U 2 |sin eta| / d <= that (U at least LOS_MIN_U).
+    Faster, the boat orbits a target as far off as its turn is wide, and the target waits for ever."""
+    path = legs((0.0, 0.0), [(20.0, 0.0)], speed, 0.5)
+    target = Target(path, 0.0, law=lambda z: 0.0)
+    x, y = target(0.0)[:2]
+    d = path.leash + 1e-3 + dist
+    boat = (x - d * math.cos(bearing), y - d * math.sin(bearing), heading, 0.0, 0.0, 0.0)
+    target.update(0.1, boat)
+    assert target.sd == 0.0  # it waits
+    eta = abs(math.sin(bearing - heading))
+    turn = target.u_d * 2.0 * eta / d  # the yaw rate the circle through it asks (no sway: u_d = U)
+    assert turn <= CHASE_TURN_SHARE * TURN_RATE_RAD_S * (1 + 1e-9) or target.u_d == LOS_MIN_U
+    assert target.u_d <= path.top_speed
 
 
 @settings(max_examples=40, deadline=None)
