@@ -125,14 +125,17 @@ def mode_metrics(result: RunResult, log: dict[str, np.ndarray]) -> dict:
 
 ESTIMATED = (("x", "m"), ("y", "m"), ("psi", "rad"), ("u", "m/s"), ("v", "m/s"), ("r", "rad/s"))
 ESTIMATE_KEYS = tuple(f"rms_est_{k}_{unit.replace('/', 'p')}" for k, unit in ESTIMATED)
+SEEN_KEY = "rms_est_track_m"  # the estimate against the reference: the tracking error the controller saw
 
 
 def estimator_rms(result: RunResult) -> dict:
-    """RMS of estimate minus truth per state over t >= settle_time (heading wrapped);
-    None for each when the run used ground truth (nothing was estimated)."""
+    """RMS of estimate minus truth per state over t >= settle_time (heading wrapped), and
+    SEEN_KEY: of the estimated position's distance to the reference the controller tracked
+    (the truth's error is this plus the estimate's own); None for each when the run used ground
+    truth (nothing was estimated)."""
     keys = ESTIMATE_KEYS
     if not result.scenario.sensing:
-        return dict.fromkeys(keys)
+        return dict.fromkeys((*keys, SEEN_KEY))
     s = result.states
     log = result.aligned_log()
     after = (s["t"] >= result.scenario.settle_time - 1e-9) & np.isfinite(log["x_hat"])
@@ -142,6 +145,8 @@ def estimator_rms(result: RunResult) -> dict:
         if k == "psi":
             e = np.angle(np.exp(1j * e))
         out[key] = float(np.sqrt(np.mean(e ** 2))) if len(e) else None
+    seen = np.hypot(log["x_hat"][after] - log["x_r"][after], log["y_hat"][after] - log["y_r"][after])
+    out[SEEN_KEY] = float(np.sqrt(np.mean(seen ** 2))) if len(seen) else None
     return out
 
 

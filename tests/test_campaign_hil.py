@@ -114,6 +114,7 @@ def test_the_realistic_path_runs_sensors_estimator_thrusters_and_noise_aware(flo
     est = {(r["controller"], r["in.sensors.gnss.grade"]): r["rms_est_x_m"] for r in rows}
     for c in ("noise-aware", "paper"):  # the estimator ran on what the drawn receiver measured
         assert 0 < est[c, "rtk"] < 0.05 < est[c, "standard"]
+    assert all(0 < r["rms_est_track_m"] < math.inf for r in rows)  # what the controller saw of its tracking
     assert all(r["saturated_fraction"] is not None and math.isfinite(r["rms_position_error_m"]) for r in rows)
 
 
@@ -140,6 +141,7 @@ def test_categories_are_drawn_per_category(flown):
     page = (out / "campaign.md").read_text()
     assert "### By sensors.gnss.grade" in page and "| standard | paper |" in page
     assert "p95 RMS (m) | holds 1 cm | holds 2 cm | holds 5 cm" in page
+    assert "### What the controller saw, by sensors.gnss.grade" in page and "| seen: median / p95 RMS (m) |" in page
     assert "rms_by_category.png" in page
 
 

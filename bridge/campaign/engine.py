@@ -36,15 +36,15 @@ from autopilot.jit import jitable, kernel
 from autopilot.reference import reference_at
 from autopilot.variants import sample_interval
 from bridge.link.wire import TELEMETRY_LIMITS, phi_scale, usec
-from bridge.results import ESTIMATE_KEYS, SATURATED_SHARE
+from bridge.results import ESTIMATE_KEYS, SATURATED_SHARE, SEEN_KEY
 from bridge.scenario import Scenario
 from plant_sim.saturation import erf_saturation
 
 jitable(sample_interval, inline=True)
 _ACC = ("max_tau_u", "max_tau_r", "saturated", "sum_e2", "max_e", "err", "sum_psi2", "n_psi", "setpoints", "n_after",
-        "logged", "est_x", "est_y", "est_psi", "est_u", "est_v", "est_r", "n_est")
+        "logged", "est_x", "est_y", "est_psi", "est_u", "est_v", "est_r", "n_est", "sum_seen2")
 (MAX_TAU_U, MAX_TAU_R, SATURATED, SUM_E2, MAX_E, ERR, SUM_PSI2, N_PSI, SETPOINTS, N_AFTER, LOGGED, EST,
- _, _, _, _, _, N_EST) = range(len(_ACC))
+ _, _, _, _, _, N_EST, SUM_SEEN2) = range(len(_ACC))
 _EVENTS = ("count", "last", "min_gap", "sum_gap", "gaps")
 COUNT, LAST, MIN_GAP, SUM_GAP, GAPS = range(len(_EVENTS))
 UNIFORM = ("dt", "sensor_every", "duration", "settle_time", "model", "sensing")
@@ -188,6 +188,7 @@ def _fly(k0, k1, clock, every, codes, params, plant, autopilot, sensed, sensors,
             err, meas = _observe(i, X, tau, bounds, xr, yr, limits, sat_share, acc, diverged)
             x, y, psi, u, v, r = meas
             steer = True
+            seen = False  # scored against the reference at the control step (bridge.results.SEEN_KEY)
             if sensed:
                 imu_due = k % schedule[IMU_EVERY] == 0
                 acc_u = acc_v = 0.0
@@ -206,6 +207,7 @@ def _fly(k0, k1, clock, every, codes, params, plant, autopilot, sensed, sensors,
                     zeroed[i] = 0.0
                     est = output(ES[i], EA[i], EC[i])
                     _score_estimate(i, X, est, after, acc)
+                    seen = after and est[0] == est[0]
                     x, y, psi, u, v, r = est
             if steer:
                 _score(i, err, after, acc)
@@ -213,6 +215,8 @@ def _fly(k0, k1, clock, every, codes, params, plant, autopilot, sensed, sensors,
                 t_prev[i] = tt
                 if tt != t:  # the controller runs on the wire's clock
                     xr, yr, xdr, ydr, _, _ = reference_at(codes[i], params[i], tt)
+                if seen:
+                    acc[SUM_SEEN2, i] += (x - xr) ** 2 + (y - yr) ** 2
                 control(i, tt, dt_c, x, y, psi, u, v, r, xr, yr, xdr, ydr, los, LP, LST, LK, LN, ST, WU, WR, S, AP,
                         AS, SIG, hu, hr, kind, PU, SU, PR, SR, fu, fr, dt_max)
                 _record(i, fu[i], fr[i], np.int64(t_usec), ev_u, ev_r, SIG[i, psi_e], after, acc, hu, hr, scale,
@@ -336,6 +340,7 @@ def _simulate(scenarios: Sequence[Scenario], variant: str, progress: Callable[[f
             n_est = acc[N_EST]
             for j, key in enumerate(ESTIMATE_KEYS):
                 out[key] = np.where(n_est > 0, np.sqrt(acc[EST + j] / n_est), np.nan)
+            out[SEEN_KEY] = np.where(n_est > 0, np.sqrt(acc[SUM_SEEN2] / n_est), np.nan)
     return out
 
 

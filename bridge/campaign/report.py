@@ -9,7 +9,10 @@ Definitions (docs/robustness.md):
 * lost the track: the boat ends more than LOST_FINAL_ERROR_M (1 m, about a boat length)
   from its reference, or its telemetry left the wire's limits (``diverged``);
 * set-point share: set-point messages per physics step; saturated fraction: share of
-  samples with an actuator at >= 90 % of its bound.
+  samples with an actuator at >= 90 % of its bound;
+* on the realistic boat, what the controller saw: ``rms_est_track_m``, the RMS of its
+  estimated position against the reference it tracked (the truth's error is this and the
+  estimate's own, ``rms_est_x_m`` and ``rms_est_y_m``).
 """
 from __future__ import annotations
 
@@ -22,7 +25,7 @@ import numpy as np
 from bridge.campaign import spec as specs
 from bridge.campaign.runner import LOST_FINAL_ERROR_M
 from bridge.campaign.toml_out import dumps
-from bridge.results import cell
+from bridge.results import SEEN_KEY, cell
 
 HOLDS = (0.01, 0.02, 0.05)  # m: the RMS a run holds to (summary and tables)
 SUMMARY_KEYS = ("runs", "rms_median_m", "rms_p95_m", "rms_max_m", *(f"holds_{100 * h:.0f}cm" for h in HOLDS),
@@ -385,6 +388,30 @@ def breakdown(rows: dict, controllers, column: str, bins=None, label: str | None
     return head + "\n".join(body) + "\n"
 
 
+def seen_breakdown(rows: dict, controllers, column: str, label: str) -> str:
+    """Per group of ``column`` and controller, on the realistic boat: the RMS against the truth
+    beside its two parts, the estimate against the reference (what the controller saw and
+    steered on, ``SEEN_KEY``) and the estimate against the truth (position, ``rms_est_x_m`` and
+    ``rms_est_y_m``): median and p95 of the first two, shares of what was seen within 2 and 5 cm,
+    median of the third."""
+    head = (f"| {label} | controller | runs | truth: median / p95 RMS (m) | seen: median / p95 RMS (m) | "
+            "seen holds 2 cm | seen holds 5 cm | estimate's error: median (m) |\n|---|---|---|---|---|---|---|---|\n")
+    body = []
+    for name, sel_g in _groups(rows, column, None):
+        for c in controllers:
+            sel = sel_g & (rows["controller"] == c)
+            if not sel.any():
+                continue
+            truth, seen = _rms(rows, sel), _num(rows[SEEN_KEY][sel])
+            seen = np.where(np.isfinite(seen), seen, np.inf)
+            est = np.hypot(_num(rows["rms_est_x_m"][sel]), _num(rows["rms_est_y_m"][sel]))
+            body.append(f"| {name} | {c} | {int(sel.sum())} | {cell(float(np.median(truth)), 3)} / "
+                        f"{cell(float(np.percentile(truth, 95)), 3)} | {cell(float(np.median(seen)), 3)} / "
+                        f"{cell(float(np.percentile(seen, 95)), 3)} | {100 * np.mean(seen <= 0.02):.0f} % | "
+                        f"{100 * np.mean(seen <= 0.05):.0f} % | {cell(float(np.nanmedian(est)), 3)} |")
+    return head + "\n".join(body) + "\n"
+
+
 def add_column(rows: dict, name: str, values: np.ndarray) -> None:
     rows[name] = np.asarray(values, dtype=object)
 
@@ -417,6 +444,10 @@ def page(camp: specs.Campaign, res: dict, figures_rel: str) -> str:
     if split is not None and split != sets:
         lines += [f"### By {split.removeprefix('in.')}", "", breakdown(rows, ctrl, split,
                                                                       label=split.removeprefix("in."))]
+    if SEEN_KEY in rows and np.isfinite(_num(rows[SEEN_KEY])).any():
+        by = split if split is not None else sets
+        lines += [f"### What the controller saw, by {by.removeprefix('in.')} (its estimate against the reference, "
+                  "and the estimate's own error)", "", seen_breakdown(rows, ctrl, by, by.removeprefix("in."))]
     parts = subsets(rows, ctrl[0])  # the tables per category of the input that decides, if one does
     for title, where in parts:
         lines += [f"### By reference{title}", "", breakdown(rows, ctrl, "reference_kind", label="reference",
