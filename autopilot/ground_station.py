@@ -59,9 +59,6 @@ _OFFSET_BODY = {mavlink.MAV_FRAME_BODY_OFFSET_NED, mavlink.MAV_FRAME_BODY_FRD}
 # heard and deliberately not acted on: ground stations send these to every vehicle
 _IGNORED = {"HEARTBEAT", "REQUEST_DATA_STREAM", "SYSTEM_TIME", "TIMESYNC", "RADIO_STATUS"}
 _FTP_NAK, _FTP_ERR_UNKNOWN_COMMAND = 129, 7
-# a new fence breach's FENCE_STATUS goes out at once, but not within this long (vehicle clock) of
-# the last one told so (ArduPilot's AC_Fence::record_breach); the 1 Hz stream tells the rest
-BREACH_TOLD_S = 1.0
 _FTP_HEADER = struct.Struct("<HBBBBBBI")
 
 
@@ -84,7 +81,6 @@ class GroundStation:
         self.broadcast: list[bytes] = []  # for every station: parameter changes
         self.refused: Counter[str] = Counter()  # valid frames not acted on, by cause
         self.ignored: Counter[str] = Counter()
-        self._breach_told_t = -math.inf  # vehicle time of the last breach told at once
 
     # -- incoming -------------------------------------------------------------------
     def handle(self, datagram: bytes) -> list[bytes]:
@@ -214,19 +210,17 @@ class GroundStation:
 
     # -- outgoing -------------------------------------------------------------------
     def periodic(self, now: float) -> list[bytes]:
-        """Streams due at wall-clock time `now`, then the events (MISSION_ITEM_REACHED, a new
-        breach's FENCE_STATUS as it was at the breach) and the STATUSTEXT of state changes."""
+        """A new breach's FENCE_STATUS as it was at the breach (``Vehicle.breaches``), the
+        streams due at wall-clock time `now`, MISSION_ITEM_REACHED, then the STATUSTEXT of
+        state changes."""
+        vehicle = self.vehicle
         out: list[bytes] = []
+        while vehicle.breaches:  # before the stream's FENCE_STATUS, which may tell a later state
+            out.append(self.reporter.fence_status(True, *vehicle.breaches.popleft()))
         for msg_id in self.streams.due(now):
             out.extend(self.reporter.frames(msg_id))
-        vehicle = self.vehicle
         while vehicle.reached:
             out.append(self.codec.pack(self.codec.mav.mission_item_reached_encode(vehicle.reached.popleft())))
-        while vehicle.breaches:
-            count, t = vehicle.breaches.popleft()
-            if t - self._breach_told_t >= BREACH_TOLD_S:
-                out.append(self.reporter.fence_status(True, count, t))
-                self._breach_told_t = t
         out.extend(self.broadcast)
         self.broadcast.clear()
         while vehicle.notices:

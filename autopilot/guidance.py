@@ -220,15 +220,18 @@ CyberShip II has no lateral thrust, its yaw moment makes sway).
 
 **Chasing a target beyond its leash** (``CHASE_TURN_SHARE``). Farther than its leash the
 target waits and the boat makes for it by pure pursuit. The speed asked then was LOS_ALONG d,
-capped at the path's top speed: 0.2 m/s, whose turn at the r* clamp is U / TURN_RATE_RAD_S =
-0.67 m wide, about the leash itself (0.65 m). A boat beside its target as far off as that
+capped at the path's top speed: 0.2 m/s, whose turn at the r* clamp has a radius of
+U / TURN_RATE_RAD_S = 0.67 m, about the leash itself (0.65 m). A boat beside its target as far off as that
 orbits it at the clamp for ever (a fast host's ground-station test: a mission entered from a
 boat holding in GUIDED, the target 0.86 m off, the boat circling it at 0.7 m for 900 s; 2 of 61
 timelines of that day drawn in process). Now the speed is also at most the one at which the
 circle through the target, curvature 2 sin(eta) / d with eta its bearing off the bow (the
 geometry of L1 guidance, Park, Deyst & How 2004), needs CHASE_TURN_SHARE = half of the clamp
 (the other half: the outward slide of a turn at low speed): U <= 0.5 * 0.3 d / (2 |sin eta|),
-so a boat with its target abeam slows and turns onto it, and one heading for it is not slowed.
+so a boat with its target abeam slows and turns onto it, and one heading for it is not slowed;
+a target abaft the beam counts as abeam (|sin eta| = 1: the turn onto it passes abeam; L1
+guidance likewise limits eta to 90 deg), or a boat that overshot its target would start its
+turn back at full speed, on a circle about as large as the leash.
 The squares from rest (paper and cs2-hil, ``python -m bridge.missions``) never chase: their
 figures are unchanged bit for bit.
 """
@@ -752,9 +755,10 @@ class Target:
             self.vf += (1.0 - math.exp(-dt / LOS_CRAB_S)) * (v - self.vf)
         ground = max(LOS_MIN_U, self.sd + LOS_ALONG * self.lead)  # the speed over ground asked
         if chase:  # no faster than the boat can turn onto the circle through the target
-            eta = abs(math.sin(chi - psi))  # the target's bearing off the bow
+            eta = chi - psi  # the target's bearing off the bow; abaft the beam the turn passes abeam
+            sin_eta = abs(math.sin(eta)) if math.cos(eta) >= 0.0 else 1.0
             ground = max(LOS_MIN_U, min(p.top_speed, LOS_ALONG * dist,
-                                        CHASE_TURN_SHARE * TURN_RATE_RAD_S * dist / (2.0 * max(eta, 1e-9))))
+                                        CHASE_TURN_SHARE * TURN_RATE_RAD_S * dist / (2.0 * max(sin_eta, 1e-9))))
 
         self.u_d = max(math.sqrt(max(ground * ground - self.vf * self.vf, 0.0)), LOS_SURGE_SHARE * ground)
         self.blend = 1.0 if p.periodic else min(1.0, max(0.0, (p.length - self.s) / LOS_BLEND_M))

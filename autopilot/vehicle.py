@@ -38,7 +38,8 @@ its bisector), ends RTL in HOLD on arrival, checks the geofence and the battery 
 (each fires its action once, on entry: RTL or HOLD, parameters FENCE_ACTION and
 BATT_FS_LOW_ACT), and says "converged" once the boat has stayed within CONVERGED_M of the
 scenario's reference for CONVERGED_FOR_S. Changes of state are queued as (severity, text)
-``notices`` for the ground station's STATUSTEXT, reached waypoints in ``reached``.
+``notices`` for the ground station's STATUSTEXT, reached waypoints in ``reached``, breaches
+to tell at once (at most one a second, BREACH_TOLD_S) in ``breaches``.
 """
 from __future__ import annotations
 
@@ -59,6 +60,10 @@ HOME = (0.0, 0.0)  # local North, East of home: the origin, as HOME_POSITION say
 CONVERGED_M = 0.25  # within this of the scenario's reference ...
 CONVERGED_FOR_S = 5.0  # ... for this long (vehicle time): "converged"
 MAX_DRAIN_DT_S = 1.0  # a longer telemetry gap drains the battery for this long only
+# ArduPilot's AC_Fence::record_breach: a new breach is told at once (FENCE_STATUS), but not within
+# this long (vehicle clock) of the last one told so; the 1 Hz stream tells the rest
+BREACH_TOLD_S = 1.0
+BREACH_COUNT_MAX = 65500  # the count stops here (FENCE_STATUS carries it as a uint16; AC_Fence's)
 # MAV_SEVERITY of the STATUSTEXT
 CRITICAL, WARNING, NOTICE, INFO = 2, 4, 5, 6
 # MISSION_STATE of MISSION_CURRENT
@@ -92,7 +97,8 @@ class Vehicle:
         self.fence_breached = False
         self.breach_count = 0
         self.breach_t = 0.0
-        self.breaches: deque[tuple[int, float]] = deque(maxlen=32)  # (count, t) of each new breach, for FENCE_STATUS
+        self.breaches: deque[tuple[int, float]] = deque(maxlen=8)  # (count, t) of breaches to tell at once
+        self._breach_told_t = -math.inf  # vehicle time of the last breach told at once
         self.battery_failsafe = False
         self.guided_target: Point | None = None
         self.target: Point | None = None  # where GUIDED or RTL goes, until reached
@@ -153,6 +159,7 @@ class Vehicle:
         from the next sample's position and time."""
         self.state = None
         self.t = None
+        self._breach_told_t = -math.inf  # a time on the old plant's clock
         self.reference = self.scenario_reference  # the old path is on the old plant's clock
         self._engage()
 
@@ -305,9 +312,11 @@ class Vehicle:
     def _watch_fence(self, x: float, y: float) -> None:
         breached = bool(self.settings.fence_enable) and not self.fence.empty and self.fence.breached(x, y)
         if breached and not self.fence_breached:
-            self.breach_count += 1
+            self.breach_count = min(self.breach_count + 1, BREACH_COUNT_MAX)
             self.breach_t = self.t
-            self.breaches.append((self.breach_count, self.t))
+            if self.t - self._breach_told_t > BREACH_TOLD_S:
+                self._breach_told_t = self.t
+                self.breaches.append((self.breach_count, self.t))
             action = self.settings.fence_action
             self.notices.append((CRITICAL, f"Fence breach: {_ACTIONS[action]}"))
             self._failsafe_action(action)

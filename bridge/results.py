@@ -131,7 +131,8 @@ SEEN_KEY = "rms_est_track_m"  # the estimate against the reference: the tracking
 def estimator_rms(result: RunResult) -> dict:
     """RMS of estimate minus truth per state over t >= settle_time (heading wrapped), and
     SEEN_KEY: of the estimated position's distance to the reference the controller tracked
-    (the truth's error is this plus the estimate's own); None for each when the run used ground
+    (the truth's error is within this and the estimate's own, added or taken away: a triangle's
+    sides, sample by sample); None for each when the run used ground
     truth (nothing was estimated)."""
     keys = ESTIMATE_KEYS
     if not result.scenario.sensing:

@@ -411,6 +411,23 @@ def test_each_new_fence_breach_is_told_at_once_with_its_count_but_not_twice_with
         assert 999 <= t1 - t0 <= 1011 and n1 - n0 == round((t1 - t0) / 10)
 
 
+def test_a_breach_over_before_its_service_is_told_before_the_stream_says_it_is_over():
+    """The 1 Hz FENCE_STATUS may fall due in the service that tells a breach already over
+    (a lockstep boat steps several samples a service): the breach's own message goes first."""
+    loop = Loop()
+    v = loop.node.vehicle
+    v.settings = dataclasses.replace(v.settings, fence_action=0)
+    loop.steps(5)
+    loop.ground.periodic(0.0)
+    v.set_fence(Fence(exclusion_circles=((tuple(v.state[:2]), 1.0),)))
+    loop.steps(1)  # breached ...
+    v.set_fence(Fence(exclusion_circles=(((50.0, 50.0), 1.0),)))
+    loop.steps(1)  # ... and over, before the ground station's next service, when the stream is due
+    told = [(m.breach_status, m.breach_count) for f in loop.ground.periodic(1.0)
+            for m in loop.gcs.decode(f) if m.get_type() == "FENCE_STATUS"]
+    assert told == [(1, 1), (0, 1)]
+
+
 def test_position_targets_in_guided_and_ping():
     loop = Loop()
     loop.steps(5)

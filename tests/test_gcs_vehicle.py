@@ -93,6 +93,28 @@ def test_fence_breach_fires_its_action_at_the_boundary(action, mode):
     assert not v.fence_breached and v.breach_count == 1
 
 
+def test_breaches_told_at_once_at_most_once_a_second_on_each_plant_clock_and_counted_to_65500():
+    """AC_Fence::record_breach: a new breach is queued to be told at once unless one was told
+    within the last second of the vehicle's clock; a plant restart starts that clock again."""
+    v = _vehicle(fence_action=0)
+    v.set_fence(Fence(inclusion_circles=(((0.0, 0.0), 2.0),)))
+
+    def flicker(t0: float, n: int) -> None:  # out and back in every 0.1 s: a new breach each time
+        for k in range(n):
+            v.observe(t0 + 0.1 * k, (3.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+            v.observe(t0 + 0.1 * k + 0.05, (0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+
+    flicker(10.0, 25)
+    assert v.breach_count == 25 and [n for n, _ in v.breaches] == [1, 12, 23]  # at 10.0, 11.1, 12.2 s
+    v.breaches.clear()
+    v.restart()  # the plant's clock went back to 0: a breach at once, although 0.0 < 12.2 + 1
+    flicker(0.0, 1)
+    assert list(v.breaches) == [(26, 0.0)]
+    v.breach_count = 65499
+    flicker(5.0, 2)
+    assert v.breach_count == 65500  # FENCE_STATUS carries it as a uint16
+
+
 def test_a_disabled_fence_never_fires():
     v = _vehicle(fence_enable=0)
     v.set_fence(Fence(inclusion_circles=(((0.0, 0.0), 2.0),)))

@@ -78,7 +78,7 @@ def test_a_mission_started_from_a_boat_holding_in_guided_gets_under_way(paper):
     """The timeline of a ground station's day that deadlocked (tests/test_gcs_pymavlink.py on a
     fast host): disarmed 18.73 s, armed, GUIDED at 32.28 s (holding where it drifted to), AUTO at
     56.07 s. The new path's target started 0.86 m off, beyond its leash, so it waited while the
-    boat chased it at 0.2 m/s, whose turn at the r* clamp (0.3 rad/s) is 0.67 m wide: the boat
+    boat chased it at 0.2 m/s, whose turn at the r* clamp (0.3 rad/s) has a radius of 0.67 m: the boat
     orbited it at 0.7 m for 900 s. Chased no faster than it can turn onto it, it gets there."""
     rig = Rig(paper, 0.0, mode=HOLD)
     v = rig.vehicle

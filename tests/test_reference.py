@@ -186,8 +186,10 @@ def test_the_tangent_and_curvature_are_the_derivatives_of_the_path(waypoints, he
 def test_a_target_beyond_its_leash_is_chased_no_faster_than_the_boat_can_turn_onto_it(bearing, dist, heading, speed):
     """Chasing a waiting target (beyond its leash) the boat is asked a speed over ground U at which
     the circle through the target, curvature 2 sin(eta) / d (eta its bearing off the bow), needs no
-    more than CHASE_TURN_SHARE of the r* clamp: U 2 |sin eta| / d <= that (U at least LOS_MIN_U).
-    Faster, the boat orbits a target as far off as its turn is wide, and the target waits for ever."""
+    more than CHASE_TURN_SHARE of the r* clamp at any bearing the boat turns through on the way
+    to the target ahead (from eta to 0: abeam on the way from abaft the beam):
+    U 2 max|sin| / d <= that (U at least LOS_MIN_U). Faster, the boat orbits a target as far
+    off as its turn is wide, and the target waits for ever."""
     path = legs((0.0, 0.0), [(20.0, 0.0)], speed, 0.5)
     target = Target(path, 0.0, law=lambda z: 0.0)
     x, y = target(0.0)[:2]
@@ -195,8 +197,9 @@ def test_a_target_beyond_its_leash_is_chased_no_faster_than_the_boat_can_turn_on
     boat = (x - d * math.cos(bearing), y - d * math.sin(bearing), heading, 0.0, 0.0, 0.0)
     target.update(0.1, boat)
     assert target.sd == 0.0  # it waits
-    eta = abs(math.sin(bearing - heading))
-    turn = target.u_d * 2.0 * eta / d  # the yaw rate the circle through it asks (no sway: u_d = U)
+    off = abs(math.remainder(bearing - heading, 2.0 * math.pi))  # the bearing off the bow, 0..pi
+    worst = 1.0 if off > math.pi / 2.0 else math.sin(off)  # the largest |sin| on the way to 0
+    turn = target.u_d * 2.0 * worst / d  # the yaw rate the circle through it asks (no sway: u_d = U)
     assert turn <= CHASE_TURN_SHARE * TURN_RATE_RAD_S * (1 + 1e-9) or target.u_d == LOS_MIN_U
     assert target.u_d <= path.top_speed
 

@@ -367,6 +367,16 @@ def _groups(rows: dict, column: str, bins) -> list[tuple[str, np.ndarray]]:
     return [(f"{lo:g}-{hi:g}", (x >= lo) & (x < hi if hi != bins[-1] else x <= hi)) for lo, hi in zip(bins, bins[1:])]
 
 
+def _cells(rows: dict, controllers, column: str, bins=None, where=True):
+    """(group name, controller, rows selected) for each group of ``column`` and controller that
+    has rows among those ``where`` selects."""
+    for name, sel_g in _groups(rows, column, bins):
+        for c in controllers:
+            sel = sel_g & (rows["controller"] == c) & where
+            if sel.any():
+                yield name, c, sel
+
+
 def breakdown(rows: dict, controllers, column: str, bins=None, label: str | None = None, where=True) -> str:
     """Per group of ``column`` (its values, or ``bins``) and controller, over the rows ``where``
     selects: median and p95 RMS, share holding 1, 2 and 5 cm, share lost, median set-point share."""
@@ -374,17 +384,13 @@ def breakdown(rows: dict, controllers, column: str, bins=None, label: str | None
     head = (f"| {label or column} | controller | runs | median RMS (m) | p95 RMS (m) | {holds} | lost | "
             "median set-points |\n|---|---|---|---|---|" + "---|" * len(HOLDS) + "---|---|\n")
     body = []
-    for name, sel_g in _groups(rows, column, bins):
-        for c in controllers:
-            sel = sel_g & (rows["controller"] == c) & where
-            if not sel.any():
-                continue
-            rms = _rms(rows, sel)
-            shares = " | ".join(f"{100 * np.mean(rms <= h):.0f} %" for h in HOLDS)
-            body.append(f"| {name} | {c} | {int(sel.sum())} | {cell(float(np.median(rms)), 3)} | "
-                        f"{cell(float(np.percentile(rms, 95)), 3)} | {shares} | "
-                        f"{100 * np.mean(rows['lost_track'][sel].astype(bool)):.0f} % | "
-                        f"{100 * np.median(_num(rows['setpoint_share'][sel])):.1f} % |")
+    for name, c, sel in _cells(rows, controllers, column, bins, where):
+        rms = _rms(rows, sel)
+        shares = " | ".join(f"{100 * np.mean(rms <= h):.0f} %" for h in HOLDS)
+        body.append(f"| {name} | {c} | {int(sel.sum())} | {cell(float(np.median(rms)), 3)} | "
+                    f"{cell(float(np.percentile(rms, 95)), 3)} | {shares} | "
+                    f"{100 * np.mean(rows['lost_track'][sel].astype(bool)):.0f} % | "
+                    f"{100 * np.median(_num(rows['setpoint_share'][sel])):.1f} % |")
     return head + "\n".join(body) + "\n"
 
 
@@ -397,18 +403,14 @@ def seen_breakdown(rows: dict, controllers, column: str, label: str) -> str:
     head = (f"| {label} | controller | runs | truth: median / p95 RMS (m) | seen: median / p95 RMS (m) | "
             "seen holds 2 cm | seen holds 5 cm | estimate's error: median (m) |\n|---|---|---|---|---|---|---|---|\n")
     body = []
-    for name, sel_g in _groups(rows, column, None):
-        for c in controllers:
-            sel = sel_g & (rows["controller"] == c)
-            if not sel.any():
-                continue
-            truth, seen = _rms(rows, sel), _num(rows[SEEN_KEY][sel])
-            seen = np.where(np.isfinite(seen), seen, np.inf)
-            est = np.hypot(_num(rows["rms_est_x_m"][sel]), _num(rows["rms_est_y_m"][sel]))
-            body.append(f"| {name} | {c} | {int(sel.sum())} | {cell(float(np.median(truth)), 3)} / "
-                        f"{cell(float(np.percentile(truth, 95)), 3)} | {cell(float(np.median(seen)), 3)} / "
-                        f"{cell(float(np.percentile(seen, 95)), 3)} | {100 * np.mean(seen <= 0.02):.0f} % | "
-                        f"{100 * np.mean(seen <= 0.05):.0f} % | {cell(float(np.nanmedian(est)), 3)} |")
+    for name, c, sel in _cells(rows, controllers, column):
+        truth, seen = _rms(rows, sel), _num(rows[SEEN_KEY][sel])
+        seen = np.where(np.isfinite(seen), seen, np.inf)
+        est = np.hypot(_num(rows["rms_est_x_m"][sel]), _num(rows["rms_est_y_m"][sel]))
+        body.append(f"| {name} | {c} | {int(sel.sum())} | {cell(float(np.median(truth)), 3)} / "
+                    f"{cell(float(np.percentile(truth, 95)), 3)} | {cell(float(np.median(seen)), 3)} / "
+                    f"{cell(float(np.percentile(seen, 95)), 3)} | {100 * np.mean(seen <= 0.02):.0f} % | "
+                    f"{100 * np.mean(seen <= 0.05):.0f} % | {cell(float(np.nanmedian(est)), 3)} |")
     return head + "\n".join(body) + "\n"
 
 
