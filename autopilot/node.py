@@ -17,7 +17,8 @@ from autopilot.vehicle import AUTO, Vehicle
 from bridge.record import Recorder
 from bridge.scenario import Scenario
 from bridge.link.wire import (AUTOPILOT_COMPONENT, MSG_GNSS, MSG_HEARTBEAT, MSG_ODOMETRY, MSG_SENSORS,
-                              VESSEL_SYSTEM_ID, Codec, mavlink, phi_scale, read_gnss, read_sensors, read_telemetry)
+                              VESSEL_SYSTEM_ID, Codec, GnssFix, mavlink, phi_scale, read_gnss, read_sensors,
+                              read_telemetry)
 
 SIGNALS = ("x_r", "y_r", "psi_star", "u_star", "r_star", "x_e", "y_e", "psi_e", "u_e", "r_e")
 # an older sample within this of the newest is a late copy (refused); further back, or after
@@ -88,6 +89,7 @@ class AutopilotNode:
         self.estimator = Estimator(scenario.estimator)
         self.origin = tuple(scenario.sensors["origin"])
         self.fixes: list = []  # GNSS fixes of the datagram being read, fused at its HIL_SENSOR
+        self.receiver: GnssFix | None = None  # the last HIL_GPS read: its fix type for GPS_RAW_INT
         self.estimate_failsafes = 0  # times the estimate went unhealthy and the boat was stopped
         self.estimate_ok = True
 
@@ -106,6 +108,7 @@ class AutopilotNode:
                     self.refused["non-finite or out-of-range telemetry"] += 1
                 else:
                     self.fixes.append(fix)
+                    self.receiver = fix
             elif mid == MSG_SENSORS:
                 out.extend(self._on_sensors(m))
             elif mid != MSG_HEARTBEAT:

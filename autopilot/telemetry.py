@@ -13,9 +13,10 @@ and ``SETPOINTS`` (set-points sent to the plant).
 
 Identity: MAV_AUTOPILOT_ARDUPILOTMEGA with MAV_TYPE_SURFACE_BOAT, so QGroundControl picks its
 ArduPilot Rover plugin and MAVProxy and pymavlink Rover's mode names (docs/ground-station.md
-says what that commits the boat to). GPS_RAW_INT is the telemetry's position as a perfect
-3-D fix (satellites unknown); BATTERY_STATUS the simulated battery (``autopilot.battery``);
-MISSION_CURRENT the mission's progress; FENCE_STATUS is sent only while a fence is stored, and
+says what that commits the boat to). GPS_RAW_INT is the telemetry's position with the
+receiver's last fix type, HDOP and satellites (HIL_GPS) where the boat is sensed, as a perfect
+3-D fix (HDOP 1, satellites unknown) where it is not; BATTERY_STATUS the simulated battery
+(``autopilot.battery``); MISSION_CURRENT the mission's progress; FENCE_STATUS is sent only while a fence is stored, and
 at once on a new breach (``autopilot.ground_station``).
 """
 from __future__ import annotations
@@ -26,7 +27,7 @@ from autopilot.arming import prearm_failure, sensors_healthy
 from autopilot.command_filter import wrap_angle
 from autopilot.geodesy import to_global
 from autopilot.vehicle import AUTO, GUIDED, RTL
-from bridge.link.wire import Codec, mavlink
+from bridge.link.wire import Codec, GnssFix, mavlink
 
 DEFAULT_RATES_HZ = {"HEARTBEAT": 1.0, "SYS_STATUS": 1.0, "ATTITUDE": 10.0, "LOCAL_POSITION_NED": 5.0,
                     "GLOBAL_POSITION_INT": 5.0, "VFR_HUD": 4.0, "ACTUATOR_CONTROL_TARGET": 4.0,
@@ -37,6 +38,7 @@ STREAM_IDS = {name: getattr(mavlink, f"MAVLINK_MSG_ID_{name}") for name in DEFAU
 _CONTROL = (mavlink.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | mavlink.MAV_SYS_STATUS_SENSOR_YAW_POSITION
             | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS)
 _GPS = mavlink.MAV_SYS_STATUS_SENSOR_GPS  # the plant's telemetry position, as GPS_RAW_INT gives it
+_PERFECT_FIX = GnssFix(0, True, 0.0, 0.0, 0.0, 0.0, None, mavlink.GPS_FIX_TYPE_3D_FIX, 100, 255)  # HDOP 1, sats unknown
 # the plant's telemetry as the boat's sensors (autopilot.arming.sensors_healthy) and the estimate
 _SENSORS = (mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL
             | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG | _GPS | mavlink.MAV_SYS_STATUS_AHRS)
@@ -175,11 +177,13 @@ class Reporter:
         ms, st = self._sample()
         lat, lon = to_global(st[0], st[1], self.origin)
         vn, ve = self._velocity_ned(st)
+        receiver = self.node.receiver or _PERFECT_FIX  # sensed: the receiver's last report
         fix = mavlink.GPS_FIX_TYPE_NO_FIX if self.node.vehicle.failsafe or self.node.vehicle.state is None \
-            else mavlink.GPS_FIX_TYPE_3D_FIX
+            else receiver.fix_type
         cog = int(round(math.degrees(math.atan2(ve, vn)) * 100)) % 36000
         m = self.codec.mav.gps_raw_int_encode(ms * 1000, fix, int(round(lat * 1e7)), int(round(lon * 1e7)), 0,
-                                              100, 100, int(round(math.hypot(vn, ve) * 100)), cog, 255)
+                                              receiver.eph, 100, int(round(math.hypot(vn, ve) * 100)), cog,
+                                              receiver.satellites)
         return [self.codec.pack(m)]
 
     def _battery(self) -> list[bytes]:

@@ -24,7 +24,8 @@ from autopilot.params import (PARAM_CLASSES, WIRE_TYPES, BacksteppingGains, Comp
 from autopilot.telemetry import DEFAULT_RATES_HZ, Streams
 from autopilot.vehicle import AUTO, GUIDED, HOLD, MODE_NAMES, RTL
 from bridge.missions import Rig
-from bridge.scenario import load
+from bridge.config import load_toml
+from bridge.scenario import from_document, load, resolve
 from bridge.link.wire import mavlink
 from plant_sim.node import PlantNode
 
@@ -426,6 +427,29 @@ def test_a_breach_over_before_its_service_is_told_before_the_stream_says_it_is_o
     told = [(m.breach_status, m.breach_count) for f in loop.ground.periodic(1.0)
             for m in loop.gcs.decode(f) if m.get_type() == "FENCE_STATUS"]
     assert told == [(1, 1), (0, 1)]
+
+
+@pytest.mark.parametrize("grade, fix", [("rtk", mavlink.GPS_FIX_TYPE_RTK_FIXED), ("standard", mavlink.GPS_FIX_TYPE_3D_FIX)])
+def test_gps_raw_int_gives_the_receivers_fix_type_hdop_and_satellites_and_no_fix_in_its_outage(grade, fix):
+    """A sensed boat's GPS_RAW_INT says what its receiver says in HIL_GPS (QGC's GPS indicator:
+    "RTK Fixed" or "3D Lock"); the position is still the estimate's, which coasts in an outage."""
+    doc = load_toml(resolve("cs2-hil"))
+    doc["sensors"]["gnss"].update(grade=grade, outage_starts=[3.0], outage_duration=1.0)
+    rig = Rig(from_document(doc, "cs2-hil (test)"))
+    gps_id = mavlink.MAVLINK_MSG_ID_GPS_RAW_INT
+
+    def gps():
+        frame, = rig.ground.reporter.frames(gps_id)
+        return rig.gcs.decode(frame)[0]
+
+    rig.ready()
+    m = gps()
+    assert (m.fix_type, m.eph, m.satellites_visible) == (fix, 80, 20)  # msv-plant's HIL_GPS
+    assert rig.run(lambda: rig.node.receiver.fix_type < mavlink.GPS_FIX_TYPE_3D_FIX, 5.0)
+    m = gps()
+    assert m.fix_type < mavlink.GPS_FIX_TYPE_2D_FIX and m.lat != 0  # the outage: no fix, the estimate's position
+    assert rig.run(lambda: rig.node.receiver.fix_type == fix, 2.0)
+    assert gps().fix_type == fix
 
 
 def test_position_targets_in_guided_and_ping():

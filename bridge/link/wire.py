@@ -210,6 +210,9 @@ class GnssFix:
     vn: float  # m/s
     ve: float  # m/s
     heading: float | None  # rad, dual-antenna heading; None: not available
+    fix_type: int = mavlink.GPS_FIX_TYPE_3D_FIX  # the receiver's report, as HIL_GPS gives it ...
+    eph: int = 65535  # ... its HDOP x 100 (65535: unknown) ...
+    satellites: int = 255  # ... and its satellites in view (255: unknown)
 
 
 @dataclass(frozen=True)
@@ -503,12 +506,13 @@ def read_gnss(m, origin: tuple[float, float]) -> GnssFix | None:
     MAX_TIME_USEC (refused)."""
     if m.time_usec > MAX_TIME_USEC:
         return None
+    receiver = (m.fix_type, m.eph, m.satellites_visible)
     if m.fix_type < mavlink.GPS_FIX_TYPE_3D_FIX:
-        return GnssFix(m.time_usec, False, 0.0, 0.0, 0.0, 0.0, None)
+        return GnssFix(m.time_usec, False, 0.0, 0.0, 0.0, 0.0, None, *receiver)
     x, y, vn, ve, heading = gnss_local(m.lat, m.lon, m.vn, m.ve, m.yaw, *origin)
     if not position_readable(x, y):
         return None
-    return GnssFix(m.time_usec, True, x, y, vn, ve, None if heading != heading else heading)
+    return GnssFix(m.time_usec, True, x, y, vn, ve, None if heading != heading else heading, *receiver)
 
 
 def read_setpoint(m, scale_u: float, scale_r: float) -> Setpoint | None:
