@@ -215,9 +215,20 @@ def _loaded(pid: int, library: str, timeout: float = 60.0) -> None:
     raise TimeoutError(f"pid {pid} did not load {library} in {timeout} s")
 
 
+@pytest.fixture
+def ctrl_c_as_a_terminal_gives_it():
+    """The child starts with SIGINT's default action, as from a terminal. A pytest started with
+    SIGINT ignored (a background job of a script without job control: bash ignores SIGINT and
+    SIGQUIT there) would pass the ignore on, and `quiet_start_up` rightly keeps an inherited
+    ignore (nohup's meaning): the early Ctrl-C would be lost (seen in suite runs so started)."""
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)  # a handler: exec resets it to default
+    yield
+    signal.signal(signal.SIGINT, before)
+
+
 @pytest.mark.parametrize("library", ["_multiarray_umath", "ft2font", "zenoh.abi3"],
                          ids=["numpy", "matplotlib", "zenoh"])
-def test_ctrl_c_while_starting_gives_one_line_and_130(tmp_path, library):
+def test_ctrl_c_while_starting_gives_one_line_and_130(tmp_path, library, ctrl_c_as_a_terminal_gives_it):
     """SIGINT during the second or so of imports before `msv-hil run` starts anything (at the
     moment numpy, matplotlib or zenoh is loaded): before, a ~25-line traceback."""
     out = tmp_path / "out"
