@@ -30,7 +30,9 @@ def test_readme_gives_exactly_two_setup_commands():
     assert len(cmds) == 2
     assert "pip install" in cmds[0] and "msv-hil run" in cmds[0]
     assert "pip install" in cmds[1] and "pytest" in cmds[1]
-    assert "python3 -m pytest -q" in (ROOT / ".ci" / "run").read_text()
+    test_command = cmds[1].split("&&", 1)[1].strip()
+    assert test_command.startswith("python3 -m pytest")
+    assert test_command in (ROOT / ".ci" / "run").read_text().splitlines()  # CI runs the README's command
 
 
 CHEAP = [p for p in sorted((ROOT / "docs").glob("*.md")) if _shell_blocks(p)]

@@ -276,3 +276,23 @@ def test_free_ports_lie_below_the_kernels_ephemeral_range_and_are_never_handed_o
             s.bind((LOOPBACK, ports[-1]))  # still free: nothing held it
         finally:
             s.close()
+
+
+def test_msv_hil_ports_narrows_the_pick_and_a_malformed_one_is_refused_by_name(monkeypatch, tmp_path):
+    """MSV_HIL_PORTS=LOW-HIGH (docs/interfaces.md): every free port is picked there, by the tests
+    and by msv-hil for its children; a malformed range is an error naming the variable, before
+    any process starts."""
+    from bridge.link import transport
+    monkeypatch.setenv(transport.PORTS_ENV, "24950-24999")
+    ports = free_udp_ports(5) + transport.free_tcp_ports(5)
+    assert all(24950 <= p <= 24999 for p in ports), ports
+    for bad in ("24950", "a-b", "24999-24950", "80-90", "24950-70000"):
+        monkeypatch.setenv(transport.PORTS_ENV, bad)
+        with pytest.raises(OSError, match=f"{transport.PORTS_ENV}={bad!r}: expected LOW-HIGH"):
+            free_udp_ports(1)
+    r = subprocess.run([sys.executable, "-m", "bridge.cli", "run", "paper", "--no-gcs", "--duration", "2",
+                        "--settle-time", "1", "--compare", "none", "--out", str(tmp_path / "out")],
+                       capture_output=True, text=True, timeout=120)  # MSV_HIL_PORTS is still the last bad one
+    assert r.returncode == 2, r.stderr
+    assert f"msv-hil: [Errno 22] {transport.PORTS_ENV}='24950-70000': expected LOW-HIGH" in r.stderr
+    assert not any((tmp_path / "out").rglob("*.json")), "a refused run left a result"

@@ -356,6 +356,7 @@ def free_tcp_ports(n: int) -> list[int]:
 
 
 PICK_FLOOR = 20000  # the lowest port picked: above MAVLink's customary ones (14540-14560, 18570)
+PORTS_ENV = "MSV_HIL_PORTS"  # "LOW-HIGH": pick there instead (a firewall's opening; one test worker's share)
 _EPHEMERAL = "/proc/sys/net/ipv4/ip_local_port_range"
 _handed: set[tuple[int, int]] = set()  # (socket kind, port) handed out by this process
 
@@ -369,17 +370,36 @@ def _ephemeral_low() -> int | None:
         return None
 
 
+def pick_range() -> tuple[int, int] | None:
+    """The ports picked from, the first and one past the last: MSV_HIL_PORTS where it is set,
+    else from PICK_FLOOR to the kernel's ephemeral range where the kernel says it; None where
+    neither is known (the kernel picks). A malformed MSV_HIL_PORTS is an OSError naming it."""
+    spec = os.environ.get(PORTS_ENV, "").strip()
+    if spec:
+        try:
+            low, high = (int(part) for part in spec.split("-"))
+        except ValueError:
+            low = high = 0
+        if not 1024 <= low < high <= 65535:
+            raise OSError(errno.EINVAL, f"{PORTS_ENV}={spec!r}: expected LOW-HIGH, two ports with "
+                                        "1024 <= LOW < HIGH <= 65535 (the free ports are picked there)")
+        return low, high + 1
+    low = _ephemeral_low()
+    return None if low is None or low - PICK_FLOOR < 1000 else (PICK_FLOOR, low)
+
+
 def _free_ports(n: int, kind: int) -> list[int]:
     """n distinct ports free now, bound and released together, each for a process to bind
-    soon after. Picked at random below the kernel's ephemeral range where it is known: a port
-    the kernel gives some socket of any process (a send socket's or a connect's) between our
-    pick and that bind could otherwise be one of ours (seen once in a suite run: `cannot bind
-    UDP 127.0.0.1:40218: Address already in use`). A port this process handed out before is
-    not handed out again. Elsewhere the kernel picks (bind to port 0)."""
-    low = _ephemeral_low()
+    soon after. Picked at random from ``pick_range``, below the kernel's ephemeral range unless
+    MSV_HIL_PORTS says otherwise: a port the kernel gives some socket of any process (a send
+    socket's or a connect's) between our pick and that bind could otherwise be one of ours
+    (seen once in a suite run: `cannot bind UDP 127.0.0.1:40218: Address already in use`). A
+    port this process handed out before is not handed out again. Where no range is known the
+    kernel picks (bind to port 0)."""
+    span = pick_range()
     socks = []
     try:
-        if low is None or low - PICK_FLOOR < 1000:
+        if span is None:
             for _ in range(n):
                 s = socket.socket(socket.AF_INET, kind)
                 socks.append(s)
@@ -389,7 +409,7 @@ def _free_ports(n: int, kind: int) -> list[int]:
             for _ in range(100 * n + 1000):
                 if len(socks) == n:
                     break
-                port = rng.randrange(PICK_FLOOR, low)
+                port = rng.randrange(*span)
                 if (kind, port) in _handed:
                     continue
                 s = socket.socket(socket.AF_INET, kind)
@@ -400,7 +420,7 @@ def _free_ports(n: int, kind: int) -> list[int]:
                     continue
                 socks.append(s)
             if len(socks) < n:
-                raise OSError(errno.EADDRINUSE, f"no {n} free ports on {LOOPBACK} in {PICK_FLOOR}-{low - 1}")
+                raise OSError(errno.EADDRINUSE, f"no {n} free ports on {LOOPBACK} in {span[0]}-{span[1] - 1}")
         ports = [s.getsockname()[1] for s in socks]
         _handed.update((kind, p) for p in ports)
         return ports
