@@ -36,7 +36,7 @@ from bridge import scenario as scenarios
 from bridge.config import ConfigError
 from bridge.figures import draw
 from bridge.launch import MAX_VESSELS, LaunchError, instance_ids
-from bridge.link.transport import LOOPBACK
+from bridge.link.transport import LOOPBACK, pick_range
 from bridge.progress import Progress
 from bridge.results import RunResult, cell, write_csv, write_metrics
 from bridge.stopping import interrupt_on_signals, leaving, restore
@@ -463,6 +463,7 @@ def command(argv: list[str] | None = None) -> int:
     args = parser().parse_args(argv)
     handlers = interrupt_on_signals() if threading.current_thread() is threading.main_thread() else {}
     try:
+        pick_range()  # a malformed MSV_HIL_PORTS is bad input: refused before anything is made
         return args.func(args)
     except ConfigError as exc:
         print(f"msv-hil: {exc}", file=sys.stderr)

@@ -295,4 +295,4 @@ def test_msv_hil_ports_narrows_the_pick_and_a_malformed_one_is_refused_by_name(m
                        capture_output=True, text=True, timeout=120)  # MSV_HIL_PORTS is still the last bad one
     assert r.returncode == 2, r.stderr
     assert f"msv-hil: [Errno 22] {transport.PORTS_ENV}='24950-70000': expected LOW-HIGH" in r.stderr
-    assert not any((tmp_path / "out").rglob("*.json")), "a refused run left a result"
+    assert not (tmp_path / "out").exists()  # bad input leaves nothing behind (docs/cli.md)
